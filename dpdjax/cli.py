@@ -1,0 +1,99 @@
+"""Command-line entry point: ``dpdjax {params,mesh} ...``.
+
+Imports are done inside each command so that ``dpdjax params`` starts in well under a
+second (jax-md alone costs ~4 s to import).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _cmd_params(args) -> int:
+    from . import units
+
+    unit_set, params = units.derive_parameters(args.kind)
+    if args.json:
+        payload = {
+            "unit_set": {"name": unit_set.name, "length_m": unit_set.length,
+                         "energy_J": unit_set.energy, "mass_kg": unit_set.mass,
+                         "time_s": unit_set.time, "f_scale": unit_set.f_scale,
+                         "temperature_K": unit_set.temperature,
+                         "boltzmann_J_per_K": unit_set.boltzmann},
+            "parameters": {p.key: {"description": p.description, "model": p.model,
+                                   "model_unit": p.model_unit, "si": p.si, "si_unit": p.unit}
+                           for p in params.values()},
+        }
+        print(json.dumps(payload, indent=2))
+        return 0
+    print(f"{unit_set.name} unit set (Table S1): r_c = {unit_set.length:.4g} m, "
+          f"eps = k_B T0 = {unit_set.energy:.4g} J, m = {unit_set.mass:.4g} kg, "
+          f"tau = {unit_set.time:.4g} s, f_scale = {unit_set.f_scale}")
+    print(f"{'parameter':<46} {'model value':>12} {'model unit':<13} {'SI value':>11} SI unit")
+    for p in params.values():
+        print(f"{p.description:<46} {p.model:>12.4g} {p.model_unit:<13} {p.si:>11.4g} {p.unit}")
+    return 0
+
+
+def _cmd_mesh(args) -> int:
+    import pathlib
+
+    from . import mesh as meshlib
+    from . import units
+
+    if args.kind == "gv":
+        gv = units.gv_parameters()
+        kwargs = {} if args.edge_length is None else {"edge_length": args.edge_length}
+        surface = meshlib.gas_vesicle(diameter=gv["diameter"].model, height=gv["height"].model,
+                                      cone_height=gv["cone_height"].model, **kwargs)
+    elif args.kind == "emb":
+        surface = meshlib.icosphere(units.emb_parameters()["radius"].model, args.level)
+    else:
+        surface = meshlib.sheet(args.size[0], args.size[1], args.edge_length or 0.5)
+    out = pathlib.Path(args.out)
+    if out.exists() and not args.force:
+        print(f"error: {out} exists; pass --force to overwrite", file=sys.stderr)
+        return 2
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meshlib.write_mesh(out, surface)
+    summary = meshlib.quality_summary(surface)
+    print(f"wrote {out}: " + ", ".join(
+        f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in summary.items()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dpdjax", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("params", help="print the Table S3 parameters derived from physical inputs")
+    p.add_argument("kind", choices=["gv", "emb"])
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=_cmd_params)
+
+    m = sub.add_parser("mesh", help="generate a shell mesh (Table S3 size) and write OFF/PLY")
+    m.add_argument("kind", choices=["gv", "emb", "sheet"])
+    m.add_argument("--out", required=True, help="output file, .off or .ply")
+    m.add_argument("--edge-length", type=float, default=None,
+                   help="target edge length in r_c (gv, sheet)")
+    m.add_argument("--level", type=int, default=4, help="icosphere refinement level (emb)")
+    m.add_argument("--size", type=float, nargs=2, default=(10.0, 10.0),
+                   metavar=("LX", "LY"), help="sheet size in r_c")
+    m.add_argument("--force", action="store_true", help="overwrite an existing file")
+    m.set_defaults(func=_cmd_mesh)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as err:  # bad input: one line, no traceback
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
