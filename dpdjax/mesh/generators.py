@@ -11,7 +11,7 @@ slightly below them.
   subdivision of an icosahedron with a vertex at each pole.
 * :func:`gas_vesicle`: the GV shell of Table S3 (``D_0 = 4 r_c``, ``H = 14.3 r_c``,
   ``H_cone = 2.1 r_c``), rings of vertices along the axis stitched into near-equilateral
-  triangles, then improved by Delaunay edge flips and tangential smoothing that keeps
+  triangles, then improved by Delaunay edge flips and spring relaxation that keeps
   every vertex on its own part of the exact shape (cone, rim circle, cylinder). The two
   cone tips define the anisotropy axis (S55).
 * :func:`sheet`: a flat rectangular triangular lattice with an open boundary, for the
@@ -35,7 +35,7 @@ __all__ = [
     "sheet",
 ]
 
-GV_DEFAULT_EDGE_LENGTH = 0.27
+GV_DEFAULT_EDGE_LENGTH = 0.275
 """Default GV target edge length in r_c: ~2,500 vertices at the Table S3 size, the
 resolution the issue asks for. A triangular lattice has ``sqrt(3)/2 l^2`` of area per
 vertex, and the Table S3 GV has an area of ~163 r_c^2."""
@@ -44,13 +44,14 @@ _RING_SPACING = math.sqrt(3.0) / 2.0
 """Distance between rings in units of the edge length: the height of an equilateral
 triangle, so a ring lattice with half-spacing offsets is equilateral."""
 
-_SMOOTHING_STEP = 0.5
-"""Fraction of the way to the neighbour centroid a vertex moves per smoothing step
-(uniform Laplacian). 0.5 is the usual damped choice: converges without overshoot."""
+_SPRING_STEP = 0.3
+"""Step of the spring relaxation (per unit length mismatch, averaged over a vertex's
+edges). Below the explicit-Euler stability limit of ~1/2 for a valence-6 lattice, large
+enough to settle in ~20 steps."""
 
 _GV_SMOOTHING_ITERATIONS = 30
 """Smoothing steps per flip/smooth round for the GV; the quality saturates well before
-(measured: the minimum angle stops changing after ~20 steps)."""
+(measured: 30 and 100 steps give the same minimum angle to 0.3 degrees)."""
 
 _GV_ROUNDS = 3
 """Rounds of (Delaunay flips, smoothing) for the GV; each round's flips undo the worst
@@ -150,7 +151,7 @@ def gas_vesicle(diameter: float = 4.0, height: float = 14.3, cone_height: float 
     equilateral triangular lattice. On the cones the number of vertices per ring follows
     the circumference ``2 pi r / l``. Consecutive rings are stitched by the shortest
     diagonal; then ``_GV_ROUNDS`` rounds of Delaunay edge flips (never across a rim
-    crease) and uniform-Laplacian smoothing, each vertex projected back onto its own
+    crease) and edge-length spring relaxation, each vertex projected back onto its own
     part of the exact surface (tips fixed, rim vertices on their rim circle, cone and
     cylinder vertices on their cone or cylinder).
 
@@ -158,7 +159,7 @@ def gas_vesicle(diameter: float = 4.0, height: float = 14.3, cone_height: float 
       diameter: cylinder diameter ``D_0`` (Table S3: 4 r_c).
       height: total height ``H = H_cyl + 2 H_cone`` (Table S3: 14.3 r_c).
       cone_height: cone height ``H_cone`` (Table S3: 2.1 r_c).
-      edge_length: target edge length. The default gives 2,516 vertices at the Table
+      edge_length: target edge length. The default gives 2,482 vertices at the Table
         S3 size; 0.6 gives ~500 and 0.8 ~300 (fast tests).
       name: mesh name.
 
@@ -230,7 +231,7 @@ def gas_vesicle(diameter: float = 4.0, height: float = 14.3, cone_height: float 
     rim = (part == _RIM_BOTTOM) | (part == _RIM_TOP)
     # A crease edge joins two vertices of the same rim; flipping it would cut the corner.
     protected = lambda e: rim[e[:, 0]] & (part[e[:, 0]] == part[e[:, 1]])
-    fixed = part == _TIP
+    fixed = part == _TIP  # rim vertices may slide along their rim circle
     for _ in range(_GV_ROUNDS):
         triangles = _delaunay_flips(vertices, triangles, protected)
         vertices = _smooth(vertices, triangles, project, fixed, _GV_SMOOTHING_ITERATIONS)
@@ -398,7 +399,14 @@ def _unique_edges(triangles: np.ndarray) -> np.ndarray:
 
 
 def _smooth(vertices, triangles, project, fixed, iterations):
-    """Damped uniform-Laplacian smoothing, projected back onto the exact surface.
+    """Spring relaxation of the edge lengths, projected back onto the exact surface.
+
+    Each step moves every vertex by ``_SPRING_STEP`` times the mean over its edges of
+    ``(|d| - l_mean) d / |d|`` (a linear spring of rest length the current mean edge
+    length, so the overall size is neutral) and projects it back onto its part of the
+    surface. Equalising lengths beats the uniform-Laplacian centroid rule here: near a
+    rim the Laplacian pulls the last cone ring onto the crease (measured minimum angle
+    34 vs 41 degrees at the default GV size).
 
     Args:
       vertices: ``[n, 3]`` positions.
@@ -408,13 +416,19 @@ def _smooth(vertices, triangles, project, fixed, iterations):
       iterations: number of steps.
 
     Returns:
-      ``[n, 3]`` smoothed positions, all on the surface.
+      ``[n, 3]`` relaxed positions, all on the surface.
     """
     edges = _unique_edges(triangles)
+    valence = np.bincount(edges.ravel(), minlength=len(vertices))[:, None]
     x = vertices.copy()
     for _ in range(iterations):
-        total, valence = _neighbour_sum(len(x), edges, x)
-        step = _SMOOTHING_STEP * (total / valence[:, None] - x)
+        d = x[edges[:, 1]] - x[edges[:, 0]]
+        length = np.linalg.norm(d, axis=1, keepdims=True)
+        pull = (length - length.mean()) / length * d  # > 0: edge too long, pull together
+        total = np.zeros_like(x)
+        np.add.at(total, edges[:, 0], pull)
+        np.add.at(total, edges[:, 1], -pull)
+        step = _SPRING_STEP * total / valence
         step[fixed] = 0.0
         x = project(x + step)
     return x
