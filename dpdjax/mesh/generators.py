@@ -155,6 +155,12 @@ def gas_vesicle(diameter: float = 4.0, height: float = 14.3, cone_height: float 
     part of the exact surface (tips fixed, rim vertices on their rim circle, cone and
     cylinder vertices on their cone or cylinder).
 
+    The polyhedron is not convex: a ring edge is a chord inside the line joining its two
+    wing vertices, so its fold is a shallow valley (``sin(theta_0) < 0`` by the S60-S63
+    sign rule; ~-0.04 rad on the cylinder at the default size, down to ~-0.4 rad on the
+    first ring around a tip). The Kantor energy (S33) takes theta_0 from this reference
+    mesh, so the stress-free state is still the generated shape.
+
     Args:
       diameter: cylinder diameter ``D_0`` (Table S3: 4 r_c).
       height: total height ``H = H_cyl + 2 H_cone`` (Table S3: 14.3 r_c).
