@@ -1,0 +1,189 @@
+"""DPD pair forces over a sparse pair list (SI S4.1: Eqs. 1-3, S79, S80).
+
+For a pair ``(i, j)`` with ``r_ij = r_i - r_j`` (minimum image), ``r = |r_ij|``,
+``e_ij = r_ij / r``, ``v_ij = v_i - v_j`` and ``w = 1 - r / r_c`` (S79), the force on i is
+
+    F_ij = [ a_ab w                                  (Eq. 1, conservative, w_C = w)
+           - gamma_ab w^(2k) (e_ij . v_ij)           (Eq. 2, dissipative, w_D of S80)
+           + sigma_ab w^k xi_ij / sqrt(dt) ] e_ij     (Eq. 3, random, w_R = sqrt(w_D))
+
+for ``r < r_c`` and zero beyond; ``sigma_ab^2 = 2 k_BT gamma_ab`` and ``xi_ij = xi_ji`` is a
+pair-symmetric standard random number (`dpdjax.dpd.noise`). The force on j is ``-F_ij``.
+
+Each pair is evaluated once (the jax-md ``OrderedSparse`` list holds each pair once) and
+scattered with ``+F`` on i and ``-F`` on j, so the total momentum is conserved to
+round-off. Padded list slots (index ``N``) and pairs beyond ``r_c`` (the list holds pairs
+up to ``r_c + skin``) are masked *before* the square root and the divisions, so neither
+the forces nor their gradients ever see ``0 / 0``.
+
+Everything is computed in the dtype of ``positions``: the parameter tables are cast to it,
+so float32 positions give a float32 step even with ``jax_enable_x64`` on.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from dpdjax.dpd import noise as _noise
+from dpdjax.dpd.species import DPDParameters
+
+__all__ = ["PairTerms", "minimum_image", "pair_terms", "scatter_pair_forces", "dpd_forces"]
+
+# Stand-in for ``w`` on masked slots: any value in (0, 1) keeps w^k and its derivative
+# finite there; the slot's force is then multiplied by zero.
+_MASKED_WEIGHT = 0.5
+
+_NOISE = {"gaussian": _noise.pair_normal, "uniform": _noise.pair_uniform}
+
+
+class PairTerms(NamedTuple):
+    """Per-pair quantities of one force evaluation (``P`` list slots).
+
+    Attributes:
+      i, j: ``[P]`` bead indices (``N`` on padded slots).
+      mask: ``[P]`` True where the slot is a real pair with ``0 < r < r_c``.
+      separation: ``[P, 3]`` minimum-image ``r_i - r_j``.
+      conservative, dissipative, random: ``[P]`` signed magnitudes of the three forces
+        on i along ``e_ij`` (positive = repulsive), zero where ``mask`` is False.
+      inverse_distance: ``[P]`` ``1 / r`` (1 on masked slots).
+    """
+
+    i: jax.Array
+    j: jax.Array
+    mask: jax.Array
+    separation: jax.Array
+    conservative: jax.Array
+    dissipative: jax.Array
+    random: jax.Array
+    inverse_distance: jax.Array
+
+    def total(self) -> jax.Array:
+        """``[P]`` magnitude of the total pair force along ``e_ij``."""
+        return self.conservative + self.dissipative + self.random
+
+    def force_vectors(self, magnitude: jax.Array | None = None) -> jax.Array:
+        """``[P, 3]`` force on i of each pair (``magnitude`` defaults to `total`)."""
+        m = self.total() if magnitude is None else magnitude
+        return (m * self.inverse_distance)[:, None] * self.separation
+
+
+def minimum_image(separation: jax.Array, box: jax.Array) -> jax.Array:
+    """``[..., 3]`` periodic minimum-image vector of ``separation`` in an orthorhombic box."""
+    return separation - box * jnp.round(separation / box)
+
+
+def _pair_table(table: jax.Array, si: jax.Array | None, sj: jax.Array | None, dtype):
+    """Per-pair entries of an ``[S, S]`` table (a scalar for a one-species system)."""
+    table = table.astype(dtype)
+    if si is None:
+        return table[0, 0]
+    return table[si, sj]
+
+
+def _kernel_power(w: jax.Array, k: float) -> jax.Array:
+    """``w^k`` with the cheap exact forms for the common k = 1, 1/2, 1/4, 2."""
+    if k == 1.0:
+        return w
+    if k == 0.5:
+        return jnp.sqrt(w)
+    if k == 0.25:
+        return jnp.sqrt(jnp.sqrt(w))
+    if float(k).is_integer():
+        return jax.lax.integer_pow(w, int(k))
+    return jnp.power(w, k)
+
+
+def pair_terms(
+    positions: jax.Array,
+    velocities: jax.Array,
+    species: jax.Array | None,
+    pairs: jax.Array,
+    params: DPDParameters,
+    box: jax.Array,
+    seed: jax.Array,
+    step: jax.Array,
+    dt: jax.Array,
+    noise: str = "gaussian",
+) -> PairTerms:
+    """The three DPD forces of every listed pair (Eqs. 1-3 with S79, S80).
+
+    Args:
+      positions: ``[N, 3]`` bead positions (any periodic image).
+      velocities: ``[N, 3]`` bead velocities (the predicted ``v~`` of S82 in a step).
+      species: ``[N]`` int species ids, or None when ``params`` has one species.
+      pairs: ``[2, P]`` int pair list (jax-md sparse ``idx``); slots with index ``N`` are
+        padding. Each unordered pair must appear at most once.
+      params: `DPDParameters`.
+      box: ``[3]`` periodic box sides.
+      seed: ``[]`` run seed; step: ``[]`` time-step counter (both key the noise).
+      dt: ``[]`` time step (the random force scales with ``1 / sqrt(dt)``).
+      noise: ``"gaussian"`` (default) or ``"uniform"`` (unit variance) ``xi``.
+
+    Returns:
+      `PairTerms` of the ``P`` slots.
+    """
+    n = positions.shape[0]
+    dtype = positions.dtype
+    i, j = pairs[0], pairs[1]
+    xi_, xj_ = positions.at[i].get(mode="clip"), positions.at[j].get(mode="clip")
+    vi_, vj_ = velocities.at[i].get(mode="clip"), velocities.at[j].get(mode="clip")
+    separation = minimum_image(xi_ - xj_, jnp.asarray(box, dtype))
+    r2 = jnp.sum(separation * separation, axis=-1)
+    rc = params.cutoff
+    mask = (i < n) & (j < n) & (r2 < rc * rc) & (r2 > 0)
+    # Masks before sqrt and division: padded slots and coincident beads have r2 = 0.
+    r2_safe = jnp.where(mask, r2, 1.0)
+    inverse_distance = jax.lax.rsqrt(r2_safe)
+    r = r2_safe * inverse_distance
+    w = jnp.where(mask, 1.0 - r / rc, _MASKED_WEIGHT)                      # S79
+    w_random = _kernel_power(w, params.kernel_power)                     # w_R = w^k
+    w_dissipative = w_random * w_random                                  # S80: w^(2k)
+
+    if params.n_species == 1:
+        si = sj = None
+    else:
+        si = species.at[i].get(mode="clip")
+        sj = species.at[j].get(mode="clip")
+    a = _pair_table(params.conservative, si, sj, dtype)
+    gamma = _pair_table(params.dissipative, si, sj, dtype)
+    sigma = _pair_table(params.random_amplitude, si, sj, dtype)
+
+    radial_velocity = jnp.sum(separation * (vi_ - vj_), axis=-1) * inverse_distance
+    xi = _NOISE[noise](seed, step, i, j, dtype)
+    zero = jnp.zeros((), dtype)
+    conservative = jnp.where(mask, a * w, zero)
+    dissipative = jnp.where(mask, -gamma * w_dissipative * radial_velocity, zero)
+    random = jnp.where(mask, sigma * w_random * xi * jax.lax.rsqrt(jnp.asarray(dt, dtype)),
+                       zero)
+    return PairTerms(i, j, mask, separation, conservative, dissipative, random,
+                     inverse_distance)
+
+
+def scatter_pair_forces(pair_forces: jax.Array, i: jax.Array, j: jax.Array, n: int) -> jax.Array:
+    """``[N, 3]`` per-bead forces: ``+F`` on i and ``-F`` on j for each ``[P, 3]`` pair force.
+
+    Slots with index ``N`` (padding) are dropped.
+    """
+    forces = jnp.zeros((n, pair_forces.shape[-1]), pair_forces.dtype)
+    return forces.at[i].add(pair_forces, mode="drop").at[j].add(-pair_forces, mode="drop")
+
+
+def dpd_forces(
+    positions: jax.Array,
+    velocities: jax.Array,
+    species: jax.Array | None,
+    pairs: jax.Array,
+    params: DPDParameters,
+    box: jax.Array,
+    seed: jax.Array,
+    step: jax.Array,
+    dt: jax.Array,
+    noise: str = "gaussian",
+) -> jax.Array:
+    """``[N, 3]`` total DPD force on every bead; arguments as in `pair_terms`."""
+    terms = pair_terms(positions, velocities, species, pairs, params, box, seed, step, dt,
+                       noise)
+    return scatter_pair_forces(terms.force_vectors(), terms.i, terms.j, positions.shape[0])

@@ -1,0 +1,272 @@
+"""Chunked, jit-compiled DPD runs with overflow-safe neighbor lists (SI S4).
+
+A run is a host loop over chunks; a chunk is ``chunk_steps`` jit-compiled steps under
+``lax.scan`` (modified velocity-Verlet S81-S84, `dpdjax.integrate`; DPD forces
+`dpdjax.dpd.forces`; the neighbor list refreshed inside the step, `dpdjax.dpd.neighbors`).
+After every chunk the host reads ``did_buffer_overflow``: if any rebuild in the chunk
+did not fit the list's capacity, the chunk's results are discarded, the list is
+re-allocated larger and the chunk is replayed from its saved start state. No pair is
+ever dropped, and since the list is re-allocated from its own reference positions and the
+noise is keyed on bead indices, the replay is bit-identical to a run that never
+overflowed (`DPDSimulation.stats` counts the re-allocations).
+
+Positions stay wrapped in ``[0, box)``; ``MDState.displacement`` is the unwrapped
+displacement since the start (for the MSD).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dpdjax import integrate
+from dpdjax.dpd import forces as _forces
+from dpdjax.dpd import neighbors as _neighbors
+from dpdjax.dpd.species import DPDParameters, validate_box
+
+__all__ = ["RunStats", "DPDSimulation", "random_fluid"]
+
+# Steps per jit-compiled chunk: long enough that the host round trip (overflow check,
+# output) is negligible, short enough that a replay after an overflow is cheap.
+DEFAULT_CHUNK_STEPS = 100
+# Re-allocation retries before giving up (each doubles the extra capacity).
+_MAX_REALLOCATIONS_PER_CHUNK = 8
+
+SampleFn = Callable[[integrate.MDState, Any], Any]
+
+
+@dataclasses.dataclass
+class RunStats:
+    """Host-side counters of a `DPDSimulation`.
+
+    Attributes:
+      steps: steps accepted so far.
+      chunks: chunks accepted.
+      reallocations: neighbor-list re-allocations (each followed by a replay).
+      extra_capacity: current extra capacity handed to jax-md at (re-)allocation.
+    """
+
+    steps: int = 0
+    chunks: int = 0
+    reallocations: int = 0
+    extra_capacity: int = 0
+
+
+def random_fluid(key: jax.Array, n: int, box, params: DPDParameters, species=None,
+                 dtype=None) -> tuple[jax.Array, jax.Array]:
+    """Uniformly random positions and Maxwell-Boltzmann velocities with zero momentum.
+
+    Args:
+      key: a ``jax.random`` key.
+      n: number of beads.
+      box: ``[3]`` box sides.
+      params: for the masses and ``k_BT``.
+      species: ``[N]`` species ids (None for one species).
+      dtype: float dtype of the arrays (default: JAX's default float).
+
+    Returns:
+      ``positions [N, 3]`` in ``[0, box)`` and ``velocities [N, 3]``.
+    """
+    dtype = dtype or jnp.zeros(()).dtype
+    kpos, kvel = jax.random.split(key)
+    box = jnp.asarray(box, dtype)
+    positions = jax.random.uniform(kpos, (n, 3), dtype) * box
+    masses = _bead_masses(params, species, n).astype(dtype)
+    velocities = jax.random.normal(kvel, (n, 3), dtype) * jnp.sqrt(
+        params.kT.astype(dtype) / masses)[:, None]
+    momentum = jnp.sum(masses[:, None] * velocities, axis=0)
+    velocities = velocities - momentum / jnp.sum(masses)
+    return positions, velocities
+
+
+def _bead_masses(params: DPDParameters, species, n: int) -> jax.Array:
+    if species is None:
+        return jnp.broadcast_to(params.mass[0], (n,))
+    return params.mass[jnp.asarray(species)]
+
+
+class DPDSimulation:
+    """A DPD fluid (plus optional extra force terms) in a periodic box.
+
+    Args:
+      params: `DPDParameters` (a pytree; passed to the compiled chunk as an argument).
+      box: scalar or ``[3]`` box sides (each >= 2 r_c).
+      species: ``[N]`` int species ids; None for a one-species fluid.
+      dt: time step.
+      lam: ``lambda`` of S82.
+      neighbor_settings: `NeighborSettings` (skin, capacity).
+      chunk_steps: steps per compiled chunk.
+      noise: ``"gaussian"`` or ``"uniform"`` pair noise.
+      extra_force_fn: optional extra `integrate.ForceFn` summed with the DPD forces; it
+        receives the neighbor list as ``aux``.
+      sample_fn: optional ``(state, nbrs) -> pytree`` recorded every ``sample_every``
+        steps (``chunk_steps`` must be a multiple of it).
+      sample_every: sampling interval in steps.
+    """
+
+    def __init__(
+        self,
+        params: DPDParameters,
+        box,
+        species=None,
+        dt: float = 0.01,
+        lam: float = integrate.DEFAULT_LAMBDA,
+        neighbor_settings: _neighbors.NeighborSettings = _neighbors.NeighborSettings(),
+        chunk_steps: int = DEFAULT_CHUNK_STEPS,
+        noise: str = "gaussian",
+        extra_force_fn: integrate.ForceFn | None = None,
+        sample_fn: SampleFn | None = None,
+        sample_every: int = 1,
+    ):
+        self.box = validate_box(box, params.cutoff)
+        if params.n_species > 1 and species is None:
+            raise ValueError("species: per-bead species ids are required for "
+                             f"{params.n_species} species; allowed: an [N] int array")
+        if species is not None:
+            species = np.asarray(species, dtype=np.int32)
+            if species.size and (species.min() < 0 or species.max() >= params.n_species):
+                raise ValueError(f"species: ids must lie in [0, {params.n_species})")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: {dt}; allowed: dt > 0")
+        if chunk_steps < 1 or chunk_steps % sample_every:
+            raise ValueError(f"chunk_steps: {chunk_steps}; allowed: a positive multiple of "
+                             f"sample_every = {sample_every}")
+        if noise not in ("gaussian", "uniform"):
+            raise ValueError(f"noise: {noise!r}; allowed: 'gaussian', 'uniform'")
+        self.params = params
+        self.species = None if species is None else jnp.asarray(species)
+        self.dt = float(dt)
+        self.lam = float(lam)
+        self.settings = neighbor_settings
+        self.chunk_steps = int(chunk_steps)
+        self.noise = noise
+        self.extra_force_fn = extra_force_fn
+        self.sample_fn = sample_fn
+        self.sample_every = int(sample_every)
+        self.neighbor_fns = _neighbors.neighbor_list_fns(self.box, params.cutoff,
+                                                         neighbor_settings)
+        self.stats = RunStats()
+        self._chunk = jax.jit(self._run_chunk, static_argnames=("n_steps",))
+
+    # -- pure pieces (traced) -------------------------------------------------------
+
+    def force_fn(self, params: DPDParameters, species, dt, seed) -> integrate.ForceFn:
+        """The step's `integrate.ForceFn`: DPD pair forces plus the extra term, if any.
+
+        The DPD term reads the pair list from ``aux`` (the jax-md neighbor list).
+        """
+        box, noise, extra = self.box, self.noise, self.extra_force_fn
+
+        def total(positions, velocities, step, nbrs):
+            f = _forces.dpd_forces(positions, velocities, species, nbrs.idx, params, box,
+                                   seed, step, dt, noise)
+            if extra is not None:
+                f = f + extra(positions, velocities, step, nbrs)
+            return f
+
+        return total
+
+    def _step(self, state, nbrs, params, species, dt):
+        force_fn = self.force_fn(params, species, dt, state.seed)
+        masses = _bead_masses(params, species, state.positions.shape[0])
+        return integrate.modified_velocity_verlet_step(
+            state, nbrs, force_fn, masses, dt,
+            shift_fn=integrate.periodic_shift(self.box), lam=self.lam,
+            prepare_fn=lambda positions, aux: aux.update(positions))
+
+    def _run_chunk(self, state, nbrs, params, species, dt, n_steps: int):
+        every = self.sample_every if self.sample_fn is not None else 1
+
+        def inner(carry, _):
+            s, nb = carry
+            s, nb = self._step(s, nb, params, species, dt)
+            return (s, nb), None
+
+        def outer(carry, _):
+            carry, _ = jax.lax.scan(inner, carry, None, length=every)
+            sample = None if self.sample_fn is None else self.sample_fn(*carry)
+            return carry, sample
+
+        (state, nbrs), samples = jax.lax.scan(outer, (state, nbrs), None,
+                                              length=n_steps // every)
+        finite = jnp.all(jnp.isfinite(state.positions)) & jnp.all(
+            jnp.isfinite(state.velocities))
+        return state, nbrs, samples, finite
+
+    # -- host side ------------------------------------------------------------------
+
+    def allocate(self, positions) -> Any:
+        """A neighbor list at ``positions`` (after the capacity check)."""
+        _neighbors.check_capacity(positions, self.box, self.params.cutoff, self.settings,
+                                  self.stats.extra_capacity)
+        return _neighbors.allocate(self.neighbor_fns, positions, self.stats.extra_capacity)
+
+    def reallocate(self, nbrs, extra_capacity: int | None = None) -> Any:
+        """The same list in a larger buffer (counted in ``stats.reallocations``)."""
+        if extra_capacity is not None:
+            self.stats.extra_capacity = int(extra_capacity)
+        _neighbors.check_capacity(nbrs.reference_position, self.box, self.params.cutoff,
+                                  self.settings, self.stats.extra_capacity)
+        self.stats.reallocations += 1
+        return _neighbors.reallocate(self.neighbor_fns, nbrs, self.stats.extra_capacity)
+
+    def init(self, positions, velocities, seed: int = 0, step: int = 0):
+        """``(MDState, neighbor list)`` at the given positions (wrapped into the box)."""
+        positions = jnp.mod(positions, jnp.asarray(self.box, positions.dtype))
+        nbrs = self.allocate(positions)
+        seed_arr = jnp.asarray(seed, jnp.uint32)
+        force_fn = self.force_fn(self.params, self.species,
+                                 jnp.asarray(self.dt, positions.dtype), seed_arr)
+        state = integrate.init_state(positions, velocities, force_fn, nbrs, seed_arr, step)
+        return state, nbrs
+
+    def run(self, state, nbrs, n_steps: int, params: DPDParameters | None = None):
+        """Advance ``n_steps`` in chunks, re-allocating and replaying on overflow.
+
+        Args:
+          state: `integrate.MDState`.
+          nbrs: its neighbor list (from `init`, a previous `run` or `reallocate`).
+          n_steps: number of steps (a multiple of ``sample_every`` when sampling).
+          params: parameters for this run (default: the constructor's).
+
+        Returns:
+          ``(state, nbrs, samples)``: samples stacked along a leading axis (numpy), or
+          None without a ``sample_fn``.
+
+        Raises:
+          RuntimeError: non-finite positions or velocities (the run blew up), or a list
+            that still overflows after repeated re-allocation.
+        """
+        params = self.params if params is None else params
+        dt = jnp.asarray(self.dt, state.positions.dtype)
+        collected = []
+        done = 0
+        while done < n_steps:
+            length = min(self.chunk_steps, n_steps - done)
+            for _ in range(_MAX_REALLOCATIONS_PER_CHUNK + 1):
+                new_state, new_nbrs, samples, finite = self._chunk(
+                    state, nbrs, params, self.species, dt, n_steps=length)
+                if not bool(new_nbrs.did_buffer_overflow):
+                    break
+                nbrs = self.reallocate(nbrs, max(1, 2 * self.stats.extra_capacity))
+            else:
+                raise RuntimeError(f"neighbor list still overflows after "
+                                   f"{_MAX_REALLOCATIONS_PER_CHUNK} re-allocations")
+            if not bool(finite):
+                raise RuntimeError(f"non-finite positions or velocities by step "
+                                   f"{int(new_state.step)}; reduce dt")
+            state, nbrs = new_state, new_nbrs
+            if samples is not None:
+                collected.append(jax.tree_util.tree_map(np.asarray, samples))
+            done += length
+            self.stats.steps += length
+            self.stats.chunks += 1
+        if not collected:
+            return state, nbrs, None
+        return state, nbrs, jax.tree_util.tree_map(lambda *x: np.concatenate(x), *collected)
