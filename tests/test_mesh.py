@@ -217,7 +217,8 @@ def test_fold_sign_rule_on_sphere(emb):
 def fold_angles(mesh):
     """Signed fold angle theta of every dihedral, sign by the S60-S63 rule."""
     sign, xi, zeta = _fold_sign(mesh)
-    cos = np.einsum("ij,ij->i", xi, zeta) / np.linalg.norm(xi, axis=1) / np.linalg.norm(zeta, axis=1)
+    norms = np.linalg.norm(xi, axis=1) * np.linalg.norm(zeta, axis=1)
+    cos = np.einsum("ij,ij->i", xi, zeta) / norms
     return np.arctan2(np.sign(sign) * np.sqrt(np.clip(1 - cos**2, 0, 1)), cos)
 
 

@@ -202,17 +202,15 @@ def gas_vesicle(diameter: float = 4.0, height: float = 14.3, cone_height: float 
     for k in range(1, n_cyl + 1):
         rings.append((radius, -z_rim + cylinder_height * k / n_cyl,
                       _RIM_TOP if k == n_cyl else _CYLINDER, ring_count))
-    if n_cyl == 0:  # bicone: one shared rim, labelled bottom (both rims are one circle)
-        pass
     for k in range(n_cone - 1, 0, -1):
         r = radius * k / n_cone
         rings.append((r, 0.5 * height - cone_height * k / n_cone, _CONE_TOP,
                       max(3, round(2 * math.pi * r / edge_length))))
     rings.append((0.0, 0.5 * height, _TIP, 1))
 
-    points, parts, ring_index, angles = [], [], [], []
+    points, parts, ring_index = [], [], []
     phase, start = 0.0, 0
-    for r, z, part, count in rings:
+    for r, z, ring_part, count in rings:
         if count > 1:
             phase += np.pi / count
         theta = phase + 2 * np.pi * np.arange(count) / count
@@ -220,9 +218,8 @@ def gas_vesicle(diameter: float = 4.0, height: float = 14.3, cone_height: float 
         if count == 1:
             xyz[:] = (0.0, 0.0, z)
         points.append(xyz)
-        parts.append(np.full(count, part))
+        parts.append(np.full(count, ring_part))
         ring_index.append(np.arange(start, start + count))
-        angles.append(theta)
         start += count
     vertices = np.concatenate(points)
     part = np.concatenate(parts)
@@ -236,7 +233,10 @@ def gas_vesicle(diameter: float = 4.0, height: float = 14.3, cone_height: float 
     project = _gv_projector(radius, height, cone_height, part)
     rim = (part == _RIM_BOTTOM) | (part == _RIM_TOP)
     # A crease edge joins two vertices of the same rim; flipping it would cut the corner.
-    protected = lambda e: rim[e[:, 0]] & (part[e[:, 0]] == part[e[:, 1]])
+
+    def protected(edges):
+        return rim[edges[:, 0]] & (part[edges[:, 0]] == part[edges[:, 1]])
+
     fixed = part == _TIP  # rim vertices may slide along their rim circle
     for _ in range(_GV_ROUNDS):
         triangles = _delaunay_flips(vertices, triangles, protected)
