@@ -66,7 +66,7 @@ def flat():
 
 def axis_point(mesh, centres):
     """Closest point on the symmetry axis (sphere: the centre) of each triangle centre."""
-    if mesh.name == "emb":
+    if "north" in mesh.groups:  # the sphere
         return np.zeros_like(centres)
     return np.stack([0 * centres[:, 0], 0 * centres[:, 1], centres[:, 2]], axis=1)
 
