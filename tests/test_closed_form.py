@@ -30,12 +30,13 @@ float64; measured agreement is 1e-16 to 3e-14 (kantor worst: its 1/sin(theta))."
 
 FD_STEP = 1e-5
 """Central-difference step (positions ~1-4, edges ~0.7-1.2). Error of the difference:
-truncation h^2 |U'''|/6 ~ 1e-10 * 50 / 6 ~ 1e-9 and round-off eps |U| / h ~ 2e-16 * 1e3
-/ 1e-5 ~ 2e-8 (|U| up to ~1e3 here); both are below FD_TOLERANCE times the force scale."""
+truncation h^2 |U'''|/6 ~ 1e-10 * 50 / 6 ~ 1e-9 and round-off eps |U| / h ~ 2e-16 * 200
+/ 1e-5 ~ 4e-9 (|U| <= ~200 here), i.e. ~1e-10 of the force scale (|f| ~ 15-80)."""
 
 FD_TOLERANCE = 1e-6
-"""FD vs analytic, absolute error over max |f| of the term (force scale ~1-100): about
-50x the round-off estimate of FD_STEP; measured worst ~1e-8."""
+"""FD vs analytic, absolute error over max |f| of the term;
+measured 6e-11 to 2e-9 (worst: the sheet, whose half triangles make U''' largest),
+so the margin is ~500x while a wrong coefficient (an O(1) error) still fails."""
 
 
 # ------------------------------------------------------------------------ fixtures
