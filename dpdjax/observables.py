@@ -7,6 +7,7 @@ Fluid observables (SI S4):
   ``P = (sum_k m_k v_k v_k + sum_pairs r_ij F_ij) / V``, split into its kinetic,
   conservative, dissipative and random parts; the scalar pressure is ``tr(P) / 3``.
 * `total_momentum`, `mean_squared_displacement`.
+* `block_average`: mean and standard error of a correlated time series (host side).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from dpdjax.dpd.forces import pair_terms
 from dpdjax.dpd.species import DPDParameters
@@ -27,6 +29,7 @@ __all__ = [
     "scalar_pressure",
     "total_momentum",
     "mean_squared_displacement",
+    "block_average",
 ]
 
 
@@ -119,3 +122,31 @@ def total_momentum(velocities: jax.Array, masses: jax.Array) -> jax.Array:
 def mean_squared_displacement(displacement: jax.Array) -> jax.Array:
     """``[]`` ``<|r(t) - r(0)|^2>`` from the ``[N, 3]`` unwrapped displacement."""
     return jnp.mean(jnp.sum(displacement * displacement, axis=-1))
+
+
+def block_average(series, min_blocks: int = 8) -> tuple[float, float]:
+    """Mean and standard error of a correlated time series by block averaging.
+
+    The series is cut into ``2^m`` blocks of equal length for growing block length; the
+    standard error of the block means grows with the block length until the blocks are
+    longer than the correlation time, then plateaus (Flyvbjerg & Petersen 1989). The
+    largest estimate over block lengths that still leave ``min_blocks`` blocks is returned:
+    conservative, and honest for series a few correlation times long.
+
+    Args:
+      series: ``[T]`` samples (host numpy or jax array).
+      min_blocks: fewest blocks an estimate may rest on.
+
+    Returns:
+      ``(mean, standard_error)`` as Python floats.
+    """
+    x = np.asarray(series, dtype=float).ravel()
+    mean = float(x.mean())
+    errors = []
+    n_blocks = x.size
+    while n_blocks >= min_blocks:
+        length = x.size // n_blocks
+        blocks = x[: n_blocks * length].reshape(n_blocks, length).mean(axis=1)
+        errors.append(blocks.std(ddof=1) / np.sqrt(n_blocks))
+        n_blocks //= 2
+    return mean, float(max(errors)) if errors else float("nan")

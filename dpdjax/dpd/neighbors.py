@@ -11,7 +11,12 @@ within ``r_c`` is missing). A rebuild that does not fit the capacity sets
 
 Re-allocation keeps the trajectory bit for bit: `reallocate` rebuilds the list from its
 ``reference_position`` (not from the current positions), so the new list holds the same
-pairs in the same order, only in a larger buffer, and the rebuild schedule is unchanged.
+pairs, and the rebuild schedule is unchanged. jax-md's slot order, however, depends on
+the cell capacity (a bead's cell slot is its global sort rank modulo the capacity), and
+a floating-point sum depends on its order; so every freshly built list is put in the
+canonical order (lexicographic in ``(i, j)``, padding last) by `canonical_order`, and the
+forces are summed in an order that depends only on the pair set. `update` does this
+inside the compiled step, only on steps where jax-md actually rebuilt the list.
 
 Settings and their measured effect are in `experiments/bench_dpd.py` (see README).
 """
@@ -21,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax_md import partition, space
 
@@ -33,6 +39,8 @@ __all__ = [
     "check_capacity",
     "allocate",
     "reallocate",
+    "update",
+    "canonical_order",
 ]
 
 # Skin r_s: the list holds pairs up to r_c + r_s. Measured at N = 24,000, rho = 3,
@@ -143,9 +151,27 @@ def check_capacity(positions, box, cutoff: float, settings: NeighborSettings,
     return candidates
 
 
+def canonical_order(idx: jax.Array) -> jax.Array:
+    """``[2, P]`` pair list sorted lexicographically by ``(idx[0], idx[1])``.
+
+    Padding slots (``N, N``) sort last. The order then depends only on the set of pairs.
+    """
+    first, second = jax.lax.sort((idx[0], idx[1]), num_keys=2)
+    return jnp.stack([first, second])
+
+
+def update(nbrs, positions: jax.Array):
+    """jax-md's in-step update (rebuild if a bead moved > skin / 2) in canonical order."""
+    new = nbrs.update(positions)
+    rebuilt = jnp.any(new.reference_position != nbrs.reference_position)
+    idx = jax.lax.cond(rebuilt, canonical_order, lambda i: i, new.idx)
+    return dataclasses.replace(new, idx=idx)
+
+
 def allocate(fns, positions: jax.Array, extra_capacity: int = 0):
-    """A new neighbor list built at ``positions`` (host call, not jit-compatible)."""
-    return fns.allocate(positions, extra_capacity=extra_capacity)
+    """A new neighbor list built at ``positions``, in canonical order (host call)."""
+    nbrs = fns.allocate(positions, extra_capacity=extra_capacity)
+    return dataclasses.replace(nbrs, idx=canonical_order(nbrs.idx))
 
 
 def reallocate(fns, nbrs, extra_capacity: int):
@@ -157,4 +183,4 @@ def reallocate(fns, nbrs, extra_capacity: int):
       extra_capacity: extra cell slots per cell and ``N x extra_capacity`` extra pair
         slots over jax-md's estimate at the reference positions.
     """
-    return fns.allocate(nbrs.reference_position, extra_capacity=extra_capacity)
+    return allocate(fns, nbrs.reference_position, extra_capacity)

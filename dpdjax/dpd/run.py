@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax import integrate
+from dpdjax import integrate, observables
 from dpdjax.dpd import forces as _forces
 from dpdjax.dpd import neighbors as _neighbors
 from dpdjax.dpd.species import DPDParameters, validate_box
@@ -50,12 +50,14 @@ class RunStats:
       chunks: chunks accepted.
       reallocations: neighbor-list re-allocations (each followed by a replay).
       extra_capacity: current extra capacity handed to jax-md at (re-)allocation.
+      rebuilds: neighbor-list rebuilds inside accepted chunks (half-skin criterion).
     """
 
     steps: int = 0
     chunks: int = 0
     reallocations: int = 0
     extra_capacity: int = 0
+    rebuilds: int = 0
 
 
 def random_fluid(key: jax.Array, n: int, box, params: DPDParameters, species=None,
@@ -106,7 +108,8 @@ class DPDSimulation:
       extra_force_fn: optional extra `integrate.ForceFn` summed with the DPD forces; it
         receives the neighbor list as ``aux``.
       sample_fn: optional ``(state, nbrs) -> pytree`` recorded every ``sample_every``
-        steps (``chunk_steps`` must be a multiple of it).
+        steps (``chunk_steps`` must be a multiple of it); ``"fluid"`` records
+        `fluid_sample`.
       sample_every: sampling interval in steps.
     """
 
@@ -121,7 +124,7 @@ class DPDSimulation:
         chunk_steps: int = DEFAULT_CHUNK_STEPS,
         noise: str = "gaussian",
         extra_force_fn: integrate.ForceFn | None = None,
-        sample_fn: SampleFn | None = None,
+        sample_fn: SampleFn | str | None = None,
         sample_every: int = 1,
     ):
         self.box = validate_box(box, params.cutoff)
@@ -147,7 +150,7 @@ class DPDSimulation:
         self.chunk_steps = int(chunk_steps)
         self.noise = noise
         self.extra_force_fn = extra_force_fn
-        self.sample_fn = sample_fn
+        self.sample_fn = self.fluid_sample if sample_fn == "fluid" else sample_fn
         self.sample_every = int(sample_every)
         self.neighbor_fns = _neighbors.neighbor_list_fns(self.box, params.cutoff,
                                                          neighbor_settings)
@@ -178,26 +181,50 @@ class DPDSimulation:
         return integrate.modified_velocity_verlet_step(
             state, nbrs, force_fn, masses, dt,
             shift_fn=integrate.periodic_shift(self.box), lam=self.lam,
-            prepare_fn=lambda positions, aux: aux.update(positions))
+            prepare_fn=lambda positions, aux: _neighbors.update(aux, positions))
 
     def _run_chunk(self, state, nbrs, params, species, dt, n_steps: int):
         every = self.sample_every if self.sample_fn is not None else 1
 
         def inner(carry, _):
-            s, nb = carry
-            s, nb = self._step(s, nb, params, species, dt)
-            return (s, nb), None
+            s, nb, rebuilds = carry
+            s, new_nb = self._step(s, nb, params, species, dt)
+            rebuilt = jnp.any(new_nb.reference_position != nb.reference_position)
+            return (s, new_nb, rebuilds + rebuilt.astype(jnp.int32)), None
 
         def outer(carry, _):
             carry, _ = jax.lax.scan(inner, carry, None, length=every)
-            sample = None if self.sample_fn is None else self.sample_fn(*carry)
+            sample = None if self.sample_fn is None else self.sample_fn(carry[0], carry[1])
             return carry, sample
 
-        (state, nbrs), samples = jax.lax.scan(outer, (state, nbrs), None,
-                                              length=n_steps // every)
+        (state, nbrs, rebuilds), samples = jax.lax.scan(
+            outer, (state, nbrs, jnp.zeros((), jnp.int32)), None, length=n_steps // every)
         finite = jnp.all(jnp.isfinite(state.positions)) & jnp.all(
             jnp.isfinite(state.velocities))
-        return state, nbrs, samples, finite
+        return state, nbrs, samples, finite, rebuilds
+
+    def fluid_sample(self, state, nbrs) -> dict[str, jax.Array]:
+        """Fluid observables of a state: temperature, pressure parts, momentum, MSD.
+
+        Returns:
+          dict with ``temperature []``, ``pressure_kinetic``, ``pressure_conservative``,
+          ``pressure_dissipative``, ``pressure_random`` (``[]`` each, ``tr(P) / 3``),
+          ``pressure_tensor [3, 3]`` (total), ``momentum [3]``, ``msd []``.
+        """
+        params, dtype = self.params, state.positions.dtype
+        masses = _bead_masses(params, self.species, state.positions.shape[0]).astype(dtype)
+        tensor = observables.pressure_tensor(
+            state.positions, state.velocities, masses, self.species, nbrs.idx, params,
+            self.box, state.seed, state.step, jnp.asarray(self.dt, dtype), self.noise)
+        out = {f"pressure_{k}": observables.scalar_pressure(v)
+               for k, v in tensor._asdict().items()}
+        out.update(
+            temperature=observables.kinetic_temperature(state.velocities, masses),
+            pressure_tensor=tensor.total,
+            momentum=observables.total_momentum(state.velocities, masses),
+            msd=observables.mean_squared_displacement(state.displacement),
+        )
+        return out
 
     # -- host side ------------------------------------------------------------------
 
@@ -250,7 +277,7 @@ class DPDSimulation:
         while done < n_steps:
             length = min(self.chunk_steps, n_steps - done)
             for _ in range(_MAX_REALLOCATIONS_PER_CHUNK + 1):
-                new_state, new_nbrs, samples, finite = self._chunk(
+                new_state, new_nbrs, samples, finite, rebuilds = self._chunk(
                     state, nbrs, params, self.species, dt, n_steps=length)
                 if not bool(new_nbrs.did_buffer_overflow):
                     break
@@ -267,6 +294,7 @@ class DPDSimulation:
             done += length
             self.stats.steps += length
             self.stats.chunks += 1
+            self.stats.rebuilds += int(rebuilds)
         if not collected:
             return state, nbrs, None
         return state, nbrs, jax.tree_util.tree_map(lambda *x: np.concatenate(x), *collected)

@@ -1,0 +1,291 @@
+"""Tests of the DPD fluid engine (dpdjax.dpd, SI S4; issue 4 item 7).
+
+Small boxes and short runs. The thermal tests share one equilibrated run (module
+fixture) of N = 648 beads; its tolerances come from block-averaged standard errors.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax import observables
+from dpdjax.dpd import (
+    dpd_forces,
+    make_parameters,
+    pair_normal,
+    pair_terms,
+    pair_uniform,
+    species_index,
+    validate_box,
+    water_parameters,
+)
+from dpdjax.dpd.neighbors import NeighborSettings, check_capacity
+from dpdjax.dpd.run import DPDSimulation, random_fluid
+
+DT = 0.01
+DENSITY = 3.0
+
+
+def _water_box(side, seed=0, dtype=jnp.float64, **sim_kwargs):
+    params = water_parameters()
+    box = np.full(3, side)
+    n = int(round(DENSITY * side**3))
+    sim = DPDSimulation(params, box, dt=DT, **sim_kwargs)
+    x, v = random_fluid(jax.random.key(seed), n, box, params, dtype=dtype)
+    return sim, x, v
+
+
+def _all_pairs(n):
+    i, j = np.triu_indices(n, k=1)
+    return jnp.asarray(np.stack([i, j]), jnp.int32)
+
+
+# ---------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize(
+    "make, parameter",
+    [
+        (lambda: make_parameters({"water": 1.0}, {("water", "oil"): 25.0}), "conservative"),
+        (lambda: species_index(water_parameters(), ["water", "gas"]), "species"),
+        (lambda: make_parameters({"w": 1.0, "g": 1.0}, [[25.0, 30.0], [31.0, 25.0]]),
+         "conservative"),
+        (lambda: make_parameters({"w": 1.0, "g": 1.0}, 25.0,
+                                 {("w", "g"): 4.5, ("g", "w"): 3.0, ("w", "w"): 4.5,
+                                  ("g", "g"): 4.5}), "dissipative"),
+        (lambda: make_parameters({"w": 1.0}, 25.0, -1.0), "dissipative"),
+        (lambda: make_parameters({"w": -1.0}), "mass"),
+        (lambda: make_parameters({"w": 1.0}, 25.0, 4.5, kT=0.0), "kT"),
+        (lambda: validate_box([10.0, 10.0, 1.5], 1.0), "box"),
+        (lambda: DPDSimulation(water_parameters(), 1.9), "box"),
+        (lambda: make_parameters({"w": 1.0, "g": 1.0}, {("w", "w"): 25.0}), "conservative"),
+    ],
+)
+def test_bad_input_is_one_line_error_naming_the_parameter(make, parameter):
+    with pytest.raises(ValueError) as err:
+        make()
+    message = str(err.value)
+    assert message.startswith(parameter + ":"), message
+    assert "\n" not in message and "allowed" in message
+
+
+def test_density_too_high_for_the_cell_list():
+    # 200 beads per r_c^3 in a 6^3 box: ~ 1e10 candidate pairs, past jax-md's int32 index.
+    x = np.random.default_rng(0).uniform(0, 6.0, (43_200, 3))
+    with pytest.raises(ValueError, match=r"^density: .*allowed"):
+        check_capacity(x, np.full(3, 6.0), 1.0, NeighborSettings(), 0)
+    # ... while water at rho = 3 passes.
+    assert check_capacity(x[:648], np.full(3, 6.0), 1.0, NeighborSettings(), 0) > 0
+
+
+# ---------------------------------------------------------------- noise
+
+
+def test_noise_is_pair_symmetric_and_keyed_on_indices_not_slots():
+    rng = np.random.default_rng(1)
+    i = jnp.asarray(rng.integers(0, 10_000, 50_000))
+    j = jnp.asarray(rng.integers(0, 10_000, 50_000))
+    for dtype in (jnp.float32, jnp.float64):
+        for draw in (pair_normal, pair_uniform):
+            a = draw(7, 11, i, j, dtype)
+            # exact symmetry xi_ij == xi_ji (bitwise)
+            np.testing.assert_array_equal(a, draw(7, 11, j, i, dtype))
+            assert a.dtype == dtype
+            # a permuted list gives the permuted numbers: no dependence on the slot
+            perm = rng.permutation(i.shape[0])
+            np.testing.assert_array_equal(a[perm], draw(7, 11, i[perm], j[perm], dtype))
+    # new numbers at every step and seed
+    a = pair_normal(7, 11, i, j, jnp.float64)
+    for other in (pair_normal(7, 12, i, j, jnp.float64), pair_normal(8, 11, i, j, jnp.float64)):
+        assert float(jnp.mean(a == other)) < 1e-3
+
+
+def test_noise_moments():
+    # 400k draws: the standard error of the mean is 1/sqrt(4e5) = 1.6e-3, of the variance
+    # sqrt(2/4e5) = 2.2e-3 (normal); 5 standard errors leaves a 1e-6 false-alarm rate.
+    n = 400_000
+    i = jnp.arange(n) % 631
+    j = jnp.arange(n) // 631 + 631
+    for draw in (pair_normal, pair_uniform):
+        xi = np.asarray(draw(3, 5, i, j, jnp.float64))
+        assert abs(xi.mean()) < 5 * 1.6e-3
+        assert abs(xi.var() - 1.0) < 5 * 2.2e-3
+        # consecutive steps are uncorrelated
+        nxt = np.asarray(draw(3, 6, i, j, jnp.float64))
+        assert abs(np.mean(xi * nxt)) < 5 * 1.6e-3
+    xi = np.asarray(pair_normal(3, 5, i, j, jnp.float64))
+    assert abs(np.mean(xi**4) - 3.0) < 5 * np.sqrt(96 / n)  # Gaussian kurtosis
+
+
+# ---------------------------------------------------------------- forces
+
+
+def test_single_pair_matches_equations_1_to_3():
+    params = make_parameters({"w": 1.0, "g": 2.0}, [[25.0, 40.0], [40.0, 30.0]],
+                             [[4.5, 2.0], [2.0, 6.0]], kT=1.3, kernel_power=0.25)
+    x = jnp.array([[1.0, 1.0, 1.0], [1.3, 1.4, 1.0], [3.0, 3.0, 3.0]])
+    v = jnp.array([[0.5, -0.2, 0.1], [-0.3, 0.4, 0.2], [0.0, 0.0, 0.0]])
+    species = jnp.array([0, 1, 0])
+    pairs = jnp.array([[0, 0, 1, 3], [1, 2, 2, 3]])  # one real pair, two beyond r_c, padding
+    f = dpd_forces(x, v, species, pairs, params, jnp.full(3, 5.0), 9, 4, DT)
+    rij = x[0] - x[1]
+    r = jnp.linalg.norm(rij)
+    e = rij / r
+    w = 1 - r
+    xi = pair_normal(9, 4, jnp.array([0]), jnp.array([1]), jnp.float64)[0]
+    sigma = np.sqrt(2 * 1.3 * 2.0)
+    expected = (40.0 * w - 2.0 * w**0.5 * jnp.dot(e, v[0] - v[1])
+                + sigma * w**0.25 * xi / np.sqrt(DT)) * e
+    # float64 round-off of a handful of operations
+    np.testing.assert_allclose(f[0], expected, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(f[1], -expected, rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(f[2], 0.0)
+
+
+def test_neighbor_list_forces_equal_all_pairs_and_do_not_depend_on_slot_order():
+    sim, x, v = _water_box(4.0, seed=2)
+    state, nbrs = sim.init(x, v, seed=3)
+    n = x.shape[0]
+    args = (None, sim.params, jnp.asarray(sim.box), 3, 17, DT)
+    f_list = dpd_forces(state.positions, v, args[0], nbrs.idx, *args[1:])
+    f_all = dpd_forces(state.positions, v, args[0], _all_pairs(n), *args[1:])
+    # Same pairs summed in a different order: round-off of ~40 terms of size ~50.
+    np.testing.assert_allclose(f_list, f_all, rtol=0, atol=1e-11)
+    # Shuffled slots, extra padding, and (j, i) instead of (i, j): the same forces.
+    idx = np.asarray(nbrs.idx)
+    perm = np.random.default_rng(0).permutation(idx.shape[1])
+    shuffled = np.concatenate([idx[::-1, perm], np.full((2, 100), n)], axis=1)
+    f_shuffled = dpd_forces(state.positions, v, args[0], jnp.asarray(shuffled), *args[1:])
+    np.testing.assert_allclose(f_shuffled, f_list, rtol=0, atol=1e-11)
+    # Newton's third law: the total force vanishes to round-off.
+    assert float(jnp.max(jnp.abs(jnp.sum(f_list, axis=0)))) < 1e-10
+
+
+def test_masked_slots_give_finite_gradients():
+    # Padded slots (index N) and a coincident pair (r = 0) must not produce NaN, neither in
+    # the forces nor in their gradients w.r.t. positions and parameters.
+    params = water_parameters(kernel_power=0.25)
+    x = jnp.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0], [1.5, 1.2, 1.1]])
+    v = jnp.zeros_like(x)
+    pairs = jnp.array([[0, 0, 1, 3, 3], [1, 2, 2, 3, 3]])
+
+    def loss(x, p):
+        return jnp.sum(dpd_forces(x, v, None, pairs, p, jnp.full(3, 5.0), 0, 1, DT) ** 2)
+
+    gx, gp = jax.grad(loss, argnums=(0, 1))(x, params)
+    assert np.all(np.isfinite(gx))
+    assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(gp))
+    assert float(jnp.abs(gp.conservative).sum()) > 0  # a gradient reaches a_ab
+
+
+def test_float32_positions_give_a_float32_step():
+    sim, x, v = _water_box(4.0, seed=4, dtype=jnp.float32, chunk_steps=20)
+    state, nbrs = sim.init(x, v)
+    state, nbrs, _ = sim.run(state, nbrs, 20)
+    assert state.positions.dtype == jnp.float32 and state.forces.dtype == jnp.float32
+    terms = pair_terms(state.positions, state.velocities, None, nbrs.idx, sim.params,
+                       sim.box, 0, 0, DT)
+    assert terms.conservative.dtype == jnp.float32 and terms.random.dtype == jnp.float32
+
+
+# ---------------------------------------------------------------- runs
+
+
+def test_momentum_is_conserved_over_1000_steps():
+    sim, x, v = _water_box(5.0, seed=5, chunk_steps=500)
+    state, nbrs = sim.init(x, v, seed=6)
+    masses = jnp.ones(x.shape[0])
+    p0 = observables.total_momentum(state.velocities, masses)
+    state, nbrs, _ = sim.run(state, nbrs, 1000)
+    p1 = observables.total_momentum(state.velocities, masses)
+    # Relative to the momentum scale sum_k m_k |v_k|: every pair force is applied as +F
+    # and -F, so only float64 summation round-off (~1e-16 per operation) remains.
+    scale = float(jnp.sum(masses * jnp.linalg.norm(state.velocities, axis=1)))
+    drift = float(jnp.max(jnp.abs(p1 - p0))) / scale
+    assert drift < 1e-10, drift
+
+
+def _assert_states_equal(a, b):
+    for name in ("positions", "velocities", "forces", "displacement", "step"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_replay_is_bit_identical_after_forced_reallocation():
+    n_half = 150
+    sim, x, v = _water_box(5.0, seed=7, chunk_steps=50)
+    s0, nb0 = sim.init(x, v, seed=8)
+    # 2N steps in one go
+    ref, _, _ = sim.run(s0, nb0, 2 * n_half)
+    # N steps, a forced re-allocation with a different capacity, N steps
+    s, nb, _ = sim.run(s0, nb0, n_half)
+    nb = sim.reallocate(nb, extra_capacity=3)
+    assert nb.idx.shape != nb0.idx.shape
+    s, nb, _ = sim.run(s, nb, n_half)
+    _assert_states_equal(ref, s)
+
+
+def test_overflow_is_replayed_without_dropping_a_pair():
+    # A list allocated with no slack (capacity_multiplier = 1) at an equilibrated state:
+    # the first rebuild that finds a fuller cell or more pairs overflows; the driver must
+    # re-allocate, replay the chunk, and end bit-identical to a run that never overflowed.
+    sim, x, v = _water_box(5.0, seed=9, chunk_steps=50)
+    tight = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=50,
+                          neighbor_settings=NeighborSettings(capacity_multiplier=1.0))
+    state, nbrs = sim.init(x, v, seed=10)
+    state, _, _ = sim.run(state, nbrs, 100)
+    loose_nbrs, tight_nbrs = sim.allocate(state.positions), tight.allocate(state.positions)
+    assert tight_nbrs.idx.shape[1] < loose_nbrs.idx.shape[1]
+    ref, _, _ = sim.run(state, loose_nbrs, 200)
+    out, _, _ = tight.run(state, tight_nbrs, 200)
+    assert tight.stats.reallocations >= 1
+    _assert_states_equal(ref, out)
+
+
+@pytest.fixture(scope="module")
+def equilibrium_run():
+    """N = 648 water (a = 25, gamma = 4.5, rho = 3, k_BT = 1, dt = 0.01), sampled every 10
+    steps for 200 time units after 10 time units of equilibration."""
+    sim, x, v = _water_box(6.0, seed=11, chunk_steps=1000, sample_fn="fluid",
+                           sample_every=10)
+    state, nbrs = sim.init(x, v, seed=12)
+    state, nbrs, _ = sim.run(state, nbrs, 1000)
+    state, nbrs, samples = sim.run(state, nbrs, 20_000)
+    return sim, samples
+
+
+def test_temperature_at_dt_0_01(equilibrium_run):
+    _, samples = equilibrium_run
+    mean, error = observables.block_average(samples["temperature"])
+    # Issue 4: within 1% of k_BT. The kinetic energy of this small box decorrelates slowly
+    # (integrated correlation time ~2 time units: energy relaxes through the potential-
+    # energy reservoir), so 200 time units give a block-averaged standard error of ~0.3%.
+    # The test checks that the error is small enough for a 1% test to mean something
+    # (< 0.4%) and that the mean is within 1%. The lambda = 1/2 scheme's bias at dt = 0.01
+    # is measured precisely by experiments/dpd_validation.py (T vs dt).
+    assert error < 0.004, error
+    assert abs(mean - 1.0) < 0.01, (mean, error)
+
+
+def test_pressure_matches_published_equation_of_state(equilibrium_run):
+    _, samples = equilibrium_run
+    total = sum(samples[f"pressure_{k}"] for k in
+                ("kinetic", "conservative", "dissipative", "random"))
+    mean, error = observables.block_average(total)
+    # Issue 4: p = 23.64 within 0.5% (0.118). The block-averaged standard error (measured
+    # ~0.015 for this run length) must be at most a third of the tolerance for the
+    # comparison to mean something.
+    assert error < 0.118 / 3, error
+    assert abs(mean - 23.64) < 0.005 * 23.64, (mean, error)
+    # dissipative + random virial average to ~0 (exactly 0 as dt -> 0)
+    dr_mean, dr_error = observables.block_average(
+        samples["pressure_dissipative"] + samples["pressure_random"])
+    assert abs(dr_mean) < 4 * dr_error + 0.02, (dr_mean, dr_error)
+
+
+def test_msd_grows_and_momentum_stays_zero(equilibrium_run):
+    _, samples = equilibrium_run
+    msd = samples["msd"]
+    assert np.all(np.diff(msd[::100]) > 0)
+    # momentum of the initial state is zero; float64 round-off only
+    assert np.max(np.abs(samples["momentum"])) < 1e-10
