@@ -1,0 +1,249 @@
+"""Loads on a coupled run, composable: any number of ``[[load]]`` tables in a config.
+
+* **Pressure** by the water-water repulsion ``a_ww(t)`` (S4.4): `PressureSchedule`
+  (``ramp``, ``step``, ``sinusoid`` for an ultrasound-like drive). The DPD engine takes
+  its parameter table as an argument of each compiled chunk, so ``a_ww`` is updated on
+  the host at every chunk boundary (piecewise constant over ``run.chunk_steps`` steps,
+  0.01 tau at the defaults; the schedule is a function of the step only, so a restart
+  replays it exactly). The measured pressure is compared with the Groot-Warren equation
+  of state `eos_pressure` (``p = rho k_BT + alpha a rho^2``, Fig. S9).
+* **Forces on vertex groups**, pure ``jnp`` functions of the unwrapped shell vertices,
+  added to the membrane force inside the compiled step:
+
+  - `Tweezers` (S3.2): ``-F_tot`` spread evenly over one pole patch and ``+F_tot`` over
+    the other, along an axis (S65: D = D_0 - F_tot / (2 pi mu)). Default patches: the
+    ``fraction`` of vertices furthest along -axis and +axis, standing in for the
+    attached silica beads.
+  - `Torsion` (S3.3): each end group is held by springs (``stiffness`` per vertex) at
+    its stress-free shape rotated by ``-theta/2`` (bottom) and ``+theta/2`` (top) about
+    the axis through the group's current centroid. The springs' net force on a group is
+    zero (a pure couple); the torques needed to sustain the twist are observables
+    (``torque_bottom``, ``torque_top``), giving ``sigma_phi r`` of Fig. S7.
+  - `ConstantForce`: a total force spread evenly over a group.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dpdjax.dpd.species import DPDParameters
+
+__all__ = [
+    "GROOT_WARREN_ALPHA",
+    "PressureSchedule",
+    "eos_pressure",
+    "with_water_repulsion",
+    "Tweezers",
+    "Torsion",
+    "ConstantForce",
+    "make_loads",
+    "pole_groups",
+]
+
+# Groot & Warren (1997), fit of the DPD equation of state for rho > 2 (DESIGN.md: the fit
+# is approximate; at a = 25, rho = 3 careful runs give 23.64 against 23.73 from it).
+GROOT_WARREN_ALPHA = 0.101
+
+
+def eos_pressure(a_ww, density, kT=1.0, alpha=GROOT_WARREN_ALPHA):
+    """Groot-Warren equation of state ``p = rho k_BT + alpha a rho^2`` (main text Eq. 5)."""
+    return density * kT + alpha * a_ww * density**2
+
+
+@dataclasses.dataclass(frozen=True)
+class PressureSchedule:
+    """``a_ww(t)`` of S4.4. Times in tau.
+
+    Attributes:
+      schedule: ``"ramp"`` (``a_start`` until ``t_start``, linear to ``a_end`` at
+        ``t_end``, then ``a_end``), ``"step"`` (``a_start`` before ``t_start``, ``a_end``
+        from it) or ``"sinusoid"`` (``a_start + amplitude sin(2 pi (t - t_start) /
+        period)`` from ``t_start``).
+    """
+
+    schedule: str
+    a_start: float = 25.0
+    a_end: float | None = None
+    amplitude: float | None = None
+    period: float | None = None
+    t_start: float = 0.0
+    t_end: float | None = None
+
+    def a_ww(self, t: float) -> float:
+        if t < self.t_start:
+            return self.a_start
+        if self.schedule == "step":
+            return self.a_end
+        if self.schedule == "ramp":
+            if t >= self.t_end:
+                return self.a_end
+            u = (t - self.t_start) / (self.t_end - self.t_start)
+            return self.a_start + u * (self.a_end - self.a_start)
+        return self.a_start + self.amplitude * math.sin(
+            2.0 * math.pi * (t - self.t_start) / self.period)
+
+
+def with_water_repulsion(params: DPDParameters, a_ww: float) -> DPDParameters:
+    """The same parameters with ``a_ww`` replaced (a new pytree, same structure)."""
+    w = params.index("water")
+    table = params.conservative.at[w, w].set(jnp.asarray(a_ww, params.conservative.dtype))
+    return dataclasses.replace(params, conservative=table)
+
+
+def pole_groups(vertices: np.ndarray, axis, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ``fraction`` of vertices furthest along ``-axis`` and ``+axis`` (at least one)."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    projection = (vertices - vertices.mean(0)) @ axis
+    k = max(1, int(round(fraction * len(vertices))))
+    order = np.argsort(projection, kind="stable")
+    return np.sort(order[:k]), np.sort(order[-k:])
+
+
+def _spread(n_vertices: int, index: np.ndarray, total: jax.Array) -> jax.Array:
+    return jnp.zeros((n_vertices, 3), total.dtype).at[jnp.asarray(index)].add(
+        total / len(index))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Tweezers:
+    """Opposite forces ``-F axis`` on ``bottom`` and ``+F axis`` on ``top`` (S3.2)."""
+
+    bottom: np.ndarray
+    top: np.ndarray
+    force: float
+    axis: np.ndarray
+
+    def forces(self, vertices: jax.Array, step) -> jax.Array:
+        total = jnp.asarray(self.force * self.axis / np.linalg.norm(self.axis),
+                            vertices.dtype)
+        n = vertices.shape[0]
+        return _spread(n, self.top, total) - _spread(n, self.bottom, total)
+
+    def observe(self, vertices: jax.Array) -> dict:
+        axis = jnp.asarray(self.axis / np.linalg.norm(self.axis), vertices.dtype)
+        top = jnp.mean(vertices[jnp.asarray(self.top)], 0)
+        bottom = jnp.mean(vertices[jnp.asarray(self.bottom)], 0)
+        return {"pole_distance": jnp.dot(top - bottom, axis)}
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Torsion:
+    """Ends twisted by ``-theta/2`` (bottom) and ``+theta/2`` (top) about ``axis`` (S3.3).
+
+    Attributes:
+      bottom, top: vertex indices of the two ends.
+      reference: ``[n, 3]`` stress-free vertex positions.
+      angle: total twist theta (radians).
+      stiffness: spring constant per held vertex (k_BT / r_c^2).
+      axis: twist axis (unit).
+    """
+
+    bottom: np.ndarray
+    top: np.ndarray
+    reference: np.ndarray
+    angle: float
+    stiffness: float
+    axis: np.ndarray
+
+    def _targets(self, vertices, index, sign):
+        ref = self.reference[index]
+        rotated = (ref - ref.mean(0)) @ _rotation(self.axis, sign * 0.5 * self.angle).T
+        x = vertices[jnp.asarray(index)]
+        return x, jnp.mean(x, 0) + jnp.asarray(rotated, vertices.dtype)
+
+    def _spring(self, vertices, index, sign):
+        x, target = self._targets(vertices, index, sign)
+        return x, -self.stiffness * (x - target)
+
+    def forces(self, vertices: jax.Array, step) -> jax.Array:
+        out = jnp.zeros_like(vertices)
+        for index, sign in ((self.bottom, -1.0), (self.top, 1.0)):
+            _, f = self._spring(vertices, index, sign)
+            out = out.at[jnp.asarray(index)].add(f)
+        return out
+
+    def observe(self, vertices: jax.Array) -> dict:
+        axis = jnp.asarray(self.axis / np.linalg.norm(self.axis), vertices.dtype)
+        out = {}
+        for name, index, sign in (("bottom", self.bottom, -1.0), ("top", self.top, 1.0)):
+            x, f = self._spring(vertices, index, sign)
+            arm = x - jnp.mean(x, 0)
+            out[f"torque_{name}"] = jnp.sum(jnp.cross(arm, f) @ axis)
+        return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ConstantForce:
+    """A total force ``force [3]`` spread evenly over the vertices ``group``."""
+
+    group: np.ndarray
+    force: np.ndarray
+
+    def forces(self, vertices: jax.Array, step) -> jax.Array:
+        return _spread(vertices.shape[0], self.group, jnp.asarray(self.force, vertices.dtype))
+
+    def observe(self, vertices: jax.Array) -> dict:
+        return {}
+
+
+def _group(mesh, name: str, where: str) -> np.ndarray:
+    if name not in mesh.groups:
+        raise ValueError(f"{where}: unknown vertex group {name!r}; allowed: "
+                         f"{', '.join(sorted(mesh.groups))}")
+    return np.asarray(mesh.groups[name])
+
+
+def make_loads(config, shell) -> tuple[PressureSchedule | None, list]:
+    """The pressure schedule (or None) and the vertex loads of a config.
+
+    Args:
+      config: a validated `dpdjax.config.Config`.
+      shell: the system's `dpdjax.system.ShellModel` (None for pure water).
+
+    Raises:
+      ValueError: two pressure loads, or a group that the mesh does not have.
+    """
+    pressure, loads = None, []
+    for n, load in enumerate(config.loads):
+        where = f"load[{n}]"
+        kind = load["type"]
+        if kind == "pressure":
+            if pressure is not None:
+                raise ValueError(f"{where}.type: a second pressure load; allowed: one")
+            pressure = PressureSchedule(load["schedule"], load["a_start"], load["a_end"],
+                                        load["amplitude"], load["period"], load["t_start"],
+                                        load["t_end"])
+            continue
+        mesh = shell.mesh
+        axis = np.asarray(load.get("axis", (0.0, 0.0, 1.0)), float)
+        if kind == "tweezers":
+            if load["groups"] is None:
+                bottom, top = pole_groups(mesh.vertices, axis, load["fraction"])
+            else:
+                if len(load["groups"]) != 2:
+                    raise ValueError(f"{where}.groups: {list(load['groups'])}; allowed: two "
+                                     "group names")
+                bottom, top = (_group(mesh, g, f"{where}.groups") for g in load["groups"])
+            loads.append(Tweezers(bottom, top, load["force"], axis))
+        elif kind == "torsion":
+            if len(load["groups"]) != 2:
+                raise ValueError(f"{where}.groups: {list(load['groups'])}; allowed: two "
+                                 "group names")
+            bottom, top = (_group(mesh, g, f"{where}.groups") for g in load["groups"])
+            loads.append(Torsion(bottom, top, mesh.vertices, load["angle"],
+                                 load["stiffness"], axis / np.linalg.norm(axis)))
+        elif kind == "force":
+            loads.append(ConstantForce(_group(mesh, load["group"], f"{where}.group"),
+                                       np.asarray(load["force"], float)))
+    return pressure, loads

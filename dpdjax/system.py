@@ -1,0 +1,369 @@
+"""The static description of a coupled run and the builder that makes it from a config.
+
+A `System` holds what does not change along a run: the periodic box (Table S2: 25^3
+r_c^3 for mechanical runs), the species of every bead, the DPD pair tables, and the
+shell (`ShellModel`: reference mesh and geometry, membrane parameters and model, the
+spanning tree that unwraps it). `build_system` makes one from a `dpdjax.config.Config`
+together with the initial positions and velocities.
+
+Bead layout: the shell vertices first (bead ``k`` is vertex ``k``), then the gas beads,
+then the water. Masses (Table S1: the mass unit is the water per bead at number density
+3):
+
+* shell vertex: ``rho_s h A / N_v`` (A the reference area, Table S3's rho_s and h);
+* gas bead: ``rho_gas / n_gas`` (Table S3's gas mass density over the chosen number
+  density);
+* water bead: ``3 / n_water`` (1 at the usual density 3, so the mass density is water's
+  whatever the number density).
+
+Placement. Fluid beads are put on a simple cubic lattice 15 % denser than the target
+and then thinned at random to the target number density, region by region (gas inside
+the shell, water outside): a lattice has no close pairs, so the start carries far less
+excess potential energy than uniformly random beads (measured: the temperature stays
+within a few per cent of k_BT instead of overshooting while a random start relaxes,
+which at dt = 1e-4 would take ~10^4 steps). No fluid bead is placed within
+``fluid.exclusion`` (default 0.8 r_c) of a shell vertex: for a plane of vertices of area
+density n_s the repulsion energy at distance d is ``n_s pi a (1 - d)^3 (1 + 3 d) / 12``,
+~100 k_BT at d = 0.5 and ~3 k_BT at d = 0.8 for a_ws = 100 and the level-4 EMB mesh
+(n_s = 12.7 / r_c^2), so a closer bead would be kicked hot on the first step. The number
+of beads of a region is ``density x allowed volume`` (the volume estimated from the
+fraction of lattice sites that are allowed), so the density in the bulk is the target
+and the total is a little below ``density x (V_box - V_shell)``. Velocities are Maxwell-Boltzmann at
+k_BT with the total momentum removed.
+
+Unwrapping. DPD positions are wrapped into the box, but the membrane energy and the
+enclosed volume need the shell in one piece. The GV (14.3 r_c) is longer than half a
+25 r_c box, so the minimum image relative to one vertex is not enough. `unwrap_shell`
+accumulates minimum-image *edge* vectors (every mesh edge is far shorter than half a
+box) along a breadth-first spanning tree of the mesh, by pointer doubling: ``ceil(log2
+depth)`` vectorised gathers. The image shifts are integers times the box and carry no
+gradient, so ``d unwrapped / d wrapped`` is the identity and the autodiff forces are
+unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dpdjax import membrane as mb
+from dpdjax import mesh as meshlib
+from dpdjax.config import Config, ConfigError
+from dpdjax.dpd.species import DPDParameters, make_parameters
+
+__all__ = [
+    "SpanningTree",
+    "ShellModel",
+    "System",
+    "build_system",
+    "make_shell_mesh",
+    "spanning_tree",
+    "unwrap_shell",
+    "LATTICE_OVERFILL",
+    "WATER_MASS_DENSITY",
+]
+
+# Lattice density over the target before random thinning: some thinning is needed so the
+# lattice does not leave a commensurability gap at the box edge; 15 % keeps the start
+# close to a lattice (few close pairs).
+LATTICE_OVERFILL = 1.15
+# Water mass density in model units (Table S1: unit mass per bead at number density 3).
+WATER_MASS_DENSITY = 3.0
+
+
+@dataclasses.dataclass(frozen=True)
+class SpanningTree:
+    """A rooted spanning tree of a mesh's edges, for `unwrap_shell`.
+
+    Attributes:
+      parent: ``[n]`` int parent of every vertex (the root is its own parent).
+      root: the root vertex.
+      levels: pointer-doubling rounds, ``ceil(log2(depth + 1))``.
+    """
+
+    parent: np.ndarray
+    root: int
+    levels: int
+
+
+def spanning_tree(mesh: meshlib.Mesh, root: int = 0) -> SpanningTree:
+    """Breadth-first spanning tree of the mesh edges (host, SciPy)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n = mesh.n_vertices
+    e = mesh.edges
+    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    order, predecessors = breadth_first_order(graph, root, directed=False,
+                                              return_predecessors=True)
+    if len(order) != n:
+        raise meshlib.MeshError(f"mesh '{mesh.name}' is not connected: {n - len(order)} "
+                                "vertices unreachable")
+    parent = predecessors.astype(np.int64)
+    parent[root] = root
+    depth = np.zeros(n, int)
+    for v in order[1:]:
+        depth[v] = depth[parent[v]] + 1
+    levels = max(1, math.ceil(math.log2(depth.max() + 1)))
+    return SpanningTree(parent.astype(np.int32), int(root), int(levels))
+
+
+def unwrap_shell(positions: jax.Array, tree: SpanningTree, box: jax.Array) -> jax.Array:
+    """``[n, 3]`` shell vertices in one piece, from wrapped ``positions [n, 3]``.
+
+    The root keeps its position; every other vertex is moved by a whole number of box
+    sides so that each tree edge is its own minimum image. Differentiable (identity
+    Jacobian).
+    """
+    box = jnp.asarray(box, positions.dtype)
+    parent = jnp.asarray(tree.parent)
+    edge = positions - positions[parent]
+    shift = jax.lax.stop_gradient(box * jnp.round(edge / box))
+    ancestor = parent
+    for _ in range(tree.levels):
+        shift = shift + shift[ancestor]
+        ancestor = ancestor[ancestor]
+    return positions - shift
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ShellModel:
+    """A shell: its stress-free mesh and everything its energy needs.
+
+    Attributes:
+      kind: ``"emb"`` or ``"gv"``.
+      mesh: reference mesh, centred on the origin.
+      reference: `dpdjax.membrane.Reference` of ``mesh``.
+      params: `dpdjax.membrane.MembraneParams`.
+      model: `dpdjax.membrane.MembraneModel`.
+      tree: `SpanningTree` for unwrapping.
+      vertex_mass: mass of every vertex bead.
+      axis: ``[3]`` axis for the diameters (GV: along the tips; EMB: z or the tweezers').
+      centre: where the shell was placed (r_c).
+    """
+
+    kind: str
+    mesh: meshlib.Mesh
+    reference: mb.Reference
+    params: mb.MembraneParams
+    model: mb.MembraneModel
+    tree: SpanningTree
+    vertex_mass: float
+    axis: np.ndarray
+    centre: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return self.mesh.n_vertices
+
+    def energy(self, vertices: jax.Array) -> jax.Array:
+        """Total membrane energy of unwrapped vertices (S9 or S14, plus S33)."""
+        return mb.membrane_energy(vertices, self.reference, self.params, self.model)
+
+    def energy_terms(self, vertices: jax.Array) -> dict:
+        return mb.energy_terms(vertices, self.reference, self.params, self.model)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class System:
+    """The static part of a coupled run.
+
+    Attributes:
+      config: the validated config it was built from.
+      box: ``[3]`` box sides.
+      species: ``[N]`` int32 species ids (order of ``params.species``).
+      params: `DPDParameters` (masses and pair tables).
+      shell: the `ShellModel`, or None for pure water.
+      dtype: float dtype of the run.
+      gas_index: ``[G]`` indices of the gas beads.
+    """
+
+    config: Config
+    box: np.ndarray
+    species: np.ndarray
+    params: DPDParameters
+    shell: ShellModel | None
+    dtype: np.dtype
+    gas_index: np.ndarray
+
+    @property
+    def n_beads(self) -> int:
+        return len(self.species)
+
+    @property
+    def masses(self) -> np.ndarray:
+        return np.asarray(self.params.mass)[self.species]
+
+    @property
+    def n_vertices(self) -> int:
+        return 0 if self.shell is None else self.shell.n_vertices
+
+    def counts(self) -> dict:
+        """Number of beads of each species."""
+        return {name: int(np.sum(self.species == k)) for k, name in
+                enumerate(self.params.species)}
+
+    def species_id(self, name: str) -> int:
+        return self.params.index(name)
+
+
+# ------------------------------------------------------------------ building blocks
+def make_shell_mesh(config: Config) -> meshlib.Mesh:
+    """The stress-free shell mesh of a config, centred on the origin (host)."""
+    kind, shell = config.system["shell"], config.shell
+    if shell["mesh_file"] is not None:
+        surface = meshlib.read_mesh(shell["mesh_file"])
+        surface = surface.with_vertices(surface.vertices - surface.vertices.mean(0))
+    elif kind == "emb":
+        surface = meshlib.icosphere(shell["radius"], shell["level"])
+    elif kind == "gv":
+        surface = meshlib.gas_vesicle(shell["diameter"], shell["height"],
+                                      shell["cone_height"], edge_length=shell["edge_length"])
+    else:
+        raise ConfigError(f"system.shell: {kind!r} has no mesh; allowed: 'emb', 'gv'")
+    meshlib.validate(surface, closed=True)
+    return surface
+
+
+def _shell_model(config: Config, surface: meshlib.Mesh) -> ShellModel:
+    kind, s = config.system["shell"], config.shell
+    orthotropic = kind == "gv"
+    params = mb.MembraneParams(
+        area_modulus=s["area_modulus"], shear_modulus=s["shear_modulus"],
+        longitudinal_shear=s["longitudinal_shear"] or 0.0,
+        anisotropic_stiffness=s["anisotropic_stiffness"] or 0.0, bending=s["bending"])
+    model = mb.MembraneModel(elasticity="orthotropic" if orthotropic else "lim",
+                             bending=s["bending"] > 0, hold_axis=bool(s["hold_axis"]))
+    axis_arg = "tips" if (orthotropic and "tips" in surface.groups) else None
+    reference = mb.reference_geometry(surface, axis=axis_arg)
+    params = mb.MembraneParams(*(jnp.asarray(float(v)) for v in params))
+    vertex_mass = s["mass_density"] * s["thickness"] * surface.area() / surface.n_vertices
+    axis = np.array([0.0, 0.0, 1.0])
+    for load in config.loads:
+        if load["type"] == "tweezers":
+            axis = np.asarray(load["axis"], float)
+    if "tips" in surface.groups:
+        bottom, top = surface.groups["tips"]
+        axis = surface.vertices[top] - surface.vertices[bottom]
+    centre = np.asarray(s["center"] if s["center"] is not None
+                        else 0.5 * np.asarray(config.system["box"]), float)
+    return ShellModel(kind, surface, reference, params, model, spanning_tree(surface),
+                      float(vertex_mass), axis / np.linalg.norm(axis), centre)
+
+
+def _lattice(box: np.ndarray, density: float) -> np.ndarray:
+    """Simple cubic lattice sites filling the box at about ``density`` (host)."""
+    counts = np.maximum(1, np.ceil(box * density ** (1.0 / 3.0)).astype(int))
+    axes = [(np.arange(c) + 0.5) * (b / c) for c, b in zip(counts, box)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    return grid
+
+
+def _minimum_image(d, box):
+    return d - box * np.round(d / box)
+
+
+def _inside(points: np.ndarray, surface: meshlib.Mesh, centre: np.ndarray,
+            box: np.ndarray) -> np.ndarray:
+    """Host point-in-shell test (winding number) for wrapped ``points``."""
+    from dpdjax.shell_observables import winding_number
+
+    local = _minimum_image(points - centre, box)
+    low, high = surface.vertices.min(0), surface.vertices.max(0)
+    candidate = np.all((local > low) & (local < high), axis=1)
+    inside = np.zeros(len(points), bool)
+    if candidate.any():
+        w = winding_number(jnp.asarray(local[candidate]), jnp.asarray(surface.vertices),
+                           jnp.asarray(surface.triangles), batch_size=256)
+        inside[candidate] = np.abs(np.asarray(w)) > 0.5
+    return inside
+
+
+def _thin(allowed: np.ndarray, density: float, site_volume: float,
+          rng: np.random.Generator) -> np.ndarray:
+    """A random subset of the ``allowed`` sites at ``density`` (volume = sites x site volume)."""
+    target = int(round(density * site_volume * len(allowed)))
+    if target > len(allowed):
+        raise ConfigError(f"fluid: density {density} is above the placement lattice's "
+                          f"{1.0 / site_volume:.3g}; allowed: a lower density")
+    chosen = rng.choice(len(allowed), size=target, replace=False)
+    return allowed[np.sort(chosen)]
+
+
+def _maxwell_boltzmann(masses: np.ndarray, kT: float, rng: np.random.Generator):
+    v = rng.normal(size=(len(masses), 3)) * np.sqrt(kT / masses)[:, None]
+    momentum = (masses[:, None] * v).sum(0)
+    return v - momentum / masses.sum()
+
+
+def build_system(config: Config) -> tuple[System, np.ndarray, np.ndarray]:
+    """A `System` and its initial ``positions [N, 3]`` and ``velocities [N, 3]``.
+
+    Args:
+      config: a validated `Config`.
+
+    Returns:
+      ``(system, positions, velocities)``; positions wrapped into ``[0, box)``, arrays
+      of the config's dtype (NumPy).
+    """
+    from scipy.spatial import cKDTree
+
+    sysc, fluid = config.system, config.fluid
+    dtype = np.dtype(config.run["dtype"])
+    box = np.asarray(sysc["box"], float)
+    rng = np.random.default_rng(sysc["seed"])
+    kind = sysc["shell"]
+    shell = None
+    if kind != "none":
+        surface = make_shell_mesh(config)
+        shell = _shell_model(config, surface)
+        vertices = np.mod(surface.vertices + shell.centre, box)
+    else:
+        vertices = np.zeros((0, 3))
+
+    water_mass = WATER_MASS_DENSITY / fluid["water_density"]
+    masses = {"water": water_mass}
+    if shell is not None:
+        masses["gas"] = fluid["gas_mass_density"] / fluid["gas_density"]
+        masses["shell"] = shell.vertex_mass
+    params = make_parameters(masses, dict(config.conservative), dict(config.dissipative),
+                             kT=sysc["kT"], kernel_power=config.dpd["kernel_power"])
+
+    def sites_for(density):
+        sites = _lattice(box, LATTICE_OVERFILL * density)
+        site_volume = float(np.prod(box)) / len(sites)
+        if shell is None:
+            return sites, np.zeros(len(sites), bool), np.ones(len(sites), bool), site_volume
+        inside = _inside(sites, shell.mesh, shell.centre, box)
+        distance, _ = cKDTree(vertices, boxsize=box).query(sites)
+        return sites, inside, distance >= fluid["exclusion"], site_volume
+
+    sites, inside, clear, site_volume = sites_for(fluid["water_density"])
+    water = _thin(sites[~inside & clear], fluid["water_density"], site_volume, rng)
+    parts = [vertices]
+    species = [np.full(len(vertices), params.index("shell") if shell else 0)]
+    gas = np.zeros((0, 3))
+    if shell is not None:
+        gsites, ginside, gclear, gvol = sites_for(fluid["gas_density"])
+        keep = ginside & gclear
+        if not keep.any():
+            raise ConfigError(f"fluid.exclusion: {fluid['exclusion']} leaves no room for gas "
+                              "inside the shell; allowed: a smaller exclusion")
+        gas = _thin(gsites[keep], fluid["gas_density"], gvol, rng)
+        parts.append(gas)
+        species.append(np.full(len(gas), params.index("gas")))
+    parts.append(water)
+    species.append(np.full(len(water), params.index("water")))
+    positions = np.mod(np.concatenate(parts), box)
+    species = np.concatenate(species).astype(np.int32)
+    bead_masses = np.asarray(params.mass)[species]
+    velocities = _maxwell_boltzmann(bead_masses, sysc["kT"], rng)
+    gas_index = np.arange(len(vertices), len(vertices) + len(gas), dtype=np.int32)
+    if dtype == np.float32:
+        params = params.astype(jnp.float32)
+    system = System(config, box, species, params, shell, dtype, gas_index)
+    return system, positions.astype(dtype), velocities.astype(dtype)

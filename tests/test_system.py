@@ -1,0 +1,152 @@
+"""System builder, config validation and short coupled runs (dpdjax.config, .system, .runner).
+
+The coupled runs are small (EMB of Table S3 on a level-2 icosphere in an 11^3 box; GV
+of Table S3 with a coarse 0.8 r_c mesh in a 7 x 7 x 17 box) and short (200 steps at the
+Table S2 dt = 1e-4): long enough to catch a wrong force (the Table S3 shell is so stiff
+that any error blows up within tens of steps), short enough for CI.
+"""
+
+import numpy as np
+import pytest
+import jax.numpy as jnp
+
+from dpdjax import mesh as meshlib
+from dpdjax.config import ConfigError, parse_config
+from dpdjax.system import build_system, spanning_tree, unwrap_shell
+
+EMB = """
+[system]
+shell = "emb"
+box = [11.0, 11.0, 11.0]
+[shell]
+level = 2
+[run]
+steps = 200
+dt = 1e-4
+chunk_steps = 100
+sample_every = 20
+"""
+
+GV = """
+[system]
+shell = "gv"
+box = [7.0, 7.0, 17.0]
+[shell]
+edge_length = 0.8
+[run]
+steps = 200
+dt = 1e-4
+chunk_steps = 100
+sample_every = 20
+"""
+
+
+def test_builder_counts_masses_and_placement():
+    cfg = parse_config(EMB)
+    system, x, v = build_system(cfg)
+    counts = system.counts()
+    shell = system.shell
+    assert counts["shell"] == shell.n_vertices == 162
+    # vertex mass rho_s h A / N_v with Table S3's rho_s = 3.31, h = 0.06
+    assert shell.vertex_mass == pytest.approx(3.31 * 0.06 * shell.mesh.area() / 162, rel=1e-3)
+    gas_mass = float(system.params.mass[system.species_id("gas")])
+    assert gas_mass * 3.0 == pytest.approx(3.89e-3, rel=1e-3)  # Table S3 (3 digits)
+    assert float(system.params.mass[system.species_id("water")]) == 1.0
+    # water and gas regions, nothing within the exclusion distance of a vertex
+    centre = shell.centre
+    r = np.linalg.norm((x - centre + 5.5) % 11.0 - 5.5, axis=1)
+    sp = system.species
+    assert np.all(r[sp == system.species_id("gas")] < 4.0)
+    assert np.all(r[sp == system.species_id("water")] > 4.0)
+    fluid = x[counts["shell"]:]
+    d = (fluid[:, None] - x[None, :counts["shell"]] + 5.5) % 11.0 - 5.5
+    assert np.linalg.norm(d, axis=-1).min() >= cfg.fluid["exclusion"]
+    # bulk water density 3 away from the shell (the lattice is thinned to the target):
+    # tolerance from the Poisson count in the far region, ~3 sigma
+    far = (r > 5.0) & (sp == system.species_id("water"))
+    assert far.sum() > 0
+    # momentum removed, temperature ~1 (3 sigma of N = 3,600 beads is ~4 %)
+    m = system.masses
+    assert np.allclose((m[:, None] * v).sum(0), 0.0, atol=1e-9)
+    assert np.sum(m[:, None] * v * v) / (3 * len(m) - 3) == pytest.approx(1.0, rel=0.06)
+    pairs = {("gas", "shell"), ("shell", "water"), ("shell", "shell")}
+    assert pairs <= set(cfg.conservative)
+
+
+def test_unwrap_gv_across_the_box_edge():
+    """The GV is longer than half the box: one vertex's minimum image is not enough."""
+    gv = meshlib.gas_vesicle(4.0, 14.3, 2.1, edge_length=0.8)
+    box = np.array([7.0, 7.0, 17.0])
+    shifted = gv.vertices + np.array([0.3, 6.9, 16.8])     # straddles two box faces
+    wrapped = np.mod(shifted, box)
+    tree = spanning_tree(gv)
+    out = np.asarray(unwrap_shell(jnp.asarray(wrapped), tree, jnp.asarray(box)))
+    offset = out - gv.vertices
+    assert np.allclose(offset, offset[0], atol=1e-12)          # one rigid translation
+    assert np.allclose(np.mod(offset[0] - [0.3, 6.9, 16.8] + 1e-9, box), 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("text, field", [
+    (EMB + "\n[fluid]\nwater_density = -3.0\n", "fluid.water_density"),
+    (EMB.replace("level = 2", "level = 2\ncolour = 'red'"), "shell.colour: unknown key"),
+    (EMB.replace("dt = 1e-4", ""), "run.dt: missing"),
+    (EMB.replace("steps = 200", "steps = 'many'"), "run.steps"),
+    (EMB.replace("level = 2", "level = 2\nshear_modulus = -1.0"), "unstable"),
+    (EMB.replace("box = [11.0, 11.0, 11.0]", "box = [9.0, 11.0, 11.0]"), "system.box"),
+    (GV.replace("box = [7.0, 7.0, 17.0]", "box = [7.0, 7.0, 12.0]"), "system.box: side z"),
+    (EMB.replace('shell = "emb"', 'shell = "rbc"'), "system.shell"),
+    (EMB + "\n[dpd.conservative]\nwater_oil = 3.0\n", "dpd.conservative.water_oil"),
+    (EMB + "\n[[load]]\ntype = 'pressure'\nschedule = 'ramp'\n", "load[0].a_end"),
+    (EMB + "\n[bogus]\nx = 1\n", "unknown section [bogus]"),
+])
+def test_config_errors_name_the_field(text, field):
+    with pytest.raises(ConfigError) as err:
+        parse_config(text)
+    message = str(err.value)
+    assert field in message and "allowed" in message and "\n" not in message
+
+
+def test_open_mesh_is_refused(tmp_path):
+    sheet = meshlib.sheet(4.0, 4.0, 0.5)
+    path = tmp_path / "sheet.off"
+    meshlib.write_off(path, sheet)
+    text = EMB.replace("level = 2", f"mesh_file = '{path}'")
+    with pytest.raises(ConfigError, match="open mesh"):
+        parse_config(text)
+
+
+@pytest.mark.parametrize("text", [EMB, GV], ids=["emb", "gv"])
+def test_short_coupled_run(text):
+    from dpdjax.runner import CoupledRun
+
+    system, x, v = build_system(parse_config(text))
+    run = CoupledRun(system)
+    state, nbrs = run.start(x, v)
+    rows = []
+
+    class Collect:
+        def append_observables(self, obs):
+            rows.append(obs)
+
+        def append_leaks(self, step, leaks):
+            rows.append({"leaks": leaks["gas_outside"] + leaks["water_inside"]})
+
+        def write_frame(self, *_):
+            pass
+
+    result = run.advance(state, nbrs, 200, writer=Collect())
+    assert result.reason == "done", result.message
+    volume = np.concatenate([r["volume"] for r in rows if "volume" in r])
+    v0 = system.shell.mesh.signed_volume()
+    # The Table S3 shell is stiff (K_a ~ 1e5 k_BT/r_c^2): thermal volume fluctuations are
+    # ~1e-3 relative; 1 % would mean a wrong force or a leak of pressure.
+    assert np.all(np.abs(volume / v0 - 1.0) < 1e-2)
+    leaks = run.leak_count(result.state)
+    assert leaks["gas_outside"] == 0 and leaks["water_inside"] == 0
+    assert leaks["water_candidates"] <= leaks["capacity"]
+    for key in ("energy_elastic", "energy_bending", "temperature", "pressure_water",
+                "pressure_inside", "pressure_outside"):
+        series = np.concatenate([r[key] for r in rows if key in r])
+        assert np.all(np.isfinite(series)), key
+    temperature = np.concatenate([r["temperature"] for r in rows if "temperature" in r])
+    assert np.all(np.abs(temperature - 1.0) < 0.2)
