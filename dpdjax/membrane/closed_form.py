@@ -57,6 +57,11 @@ Numerics. |sin(theta)| is taken as ``|xi x zeta| / (|xi||zeta|)`` rather than th
 nonzero spontaneous angle (dcos/dx vanishes there too, the force itself is finite):
 pairs with ``sin(theta0) = 0`` exactly (flat references) skip that term, others are
 assumed not flat (true of every mesh here); the autodiff form has no such limitation.
+More generally S60-S63 compute ``dcos(theta)/dx``, which is O(sin theta), and divide
+by sin(theta): the relative error grows like eps / |sin theta|. On the randomly
+deformed 2,562-vertex icosphere and default GV (min |sin theta| ~ 1e-6) the float32
+closed-form bending force is off by 1e-4 and 7e-4 (relative L2 vs float64) where the
+autodiff one is off by 5e-6; in float64 the same effect gives 1e-13 to 1e-12.
 """
 
 from __future__ import annotations
