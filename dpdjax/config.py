@@ -463,6 +463,9 @@ def _check_mesh_file(path: pathlib.Path) -> None:
 
 def _check_run(run: Mapping) -> None:
     chunk = run["chunk_steps"]
+    if run["steps"] % chunk:
+        raise ConfigError(f"run.steps: {run['steps']}; allowed: a multiple of "
+                          f"run.chunk_steps = {chunk}")
     for key in ("sample_every",):
         if chunk % run[key]:
             raise ConfigError(f"run.{key}: {run[key]} does not divide run.chunk_steps = "

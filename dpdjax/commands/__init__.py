@@ -1,0 +1,1 @@
+"""Command implementations wired into `dpdjax.cli` (imports kept lazy for start-up)."""

@@ -1,0 +1,205 @@
+"""``dpdjax run CONFIG`` and ``dpdjax info FILE``.
+
+``run`` validates the config (nothing is written on a bad one), refuses to overwrite an
+existing output without ``--force``, builds the system (or restores a checkpoint with
+``--restart``), runs with a progress line (steps/s, ETA, shell volume, temperature) and
+writes ``OUT.h5`` (trajectory and observables), ``OUT.xdmf`` (ParaView), ``OUT.ckpt.h5``
+(the restart file) and ``OUT.png`` (volume and pressure vs time). Ctrl-C stops at the
+next chunk boundary with a checkpoint. A blow-up stops the run with a message naming
+the beads and the step; the last good checkpoint is kept.
+
+Exit codes: 0 done, 2 bad input, 3 blow-up, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import signal
+import sys
+import time
+
+__all__ = ["add_run_parser", "add_info_parser", "run_command", "info_command",
+           "output_paths", "plot_observables"]
+
+
+def add_run_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("run", help="run a coupled shell-in-water simulation "
+                                          "from a TOML config")
+    p.add_argument("config", help="TOML config (see configs/)")
+    p.add_argument("--steps", type=int, default=None, help="override run.steps")
+    p.add_argument("--out", default=None, help="output HDF5 file (default: output.path)")
+    p.add_argument("--restart", default=None, help="continue from this checkpoint")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run_command)
+    return p
+
+
+def add_info_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("info", help="summarise a dpdjax output or checkpoint file")
+    p.add_argument("file")
+    p.set_defaults(func=info_command)
+    return p
+
+
+def output_paths(out) -> dict:
+    """The files a run writes next to its HDF5 output ``out``."""
+    out = pathlib.Path(out)
+    stem = out.with_suffix("")
+    return {"h5": out, "xdmf": stem.with_suffix(".xdmf"),
+            "checkpoint": stem.with_name(stem.name + ".ckpt.h5"),
+            "png": stem.with_suffix(".png")}
+
+
+def _format_eta(seconds: float) -> str:
+    if not seconds == seconds:  # NaN
+        return "--:--"
+    seconds = int(seconds)
+    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+def _progress_printer(quiet: bool):
+    last = [0.0]
+    tty = sys.stderr.isatty()
+
+    def show(info):
+        now = time.perf_counter()
+        done = info["step"] >= info["end"]
+        if quiet or (now - last[0] < 2.0 and not done):
+            return
+        last[0] = now
+        line = (f"step {info['step']}/{info['end']}  {info['steps_per_second']:.1f} steps/s  "
+                f"ETA {_format_eta(info['eta'])}  V = {info['volume']:.4f}  "
+                f"T = {info['temperature']:.4f}  p = {info['pressure']:.3f}")
+        print(("\r" + line) if tty else line, end="" if tty and not done else "\n",
+              file=sys.stderr, flush=True)
+
+    return show
+
+
+def plot_observables(h5_path, png_path) -> pathlib.Path:
+    """PNG of the shell volume and the pressures vs time."""
+    import h5py
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with h5py.File(h5_path, "r") as f:
+        obs = {k: f["observables"][k][()] for k in f["observables"]}
+    t = obs["time"]
+    has_shell = "volume" in obs
+    fig, axes = plt.subplots(2 if has_shell else 1, 1, figsize=(7, 6 if has_shell else 3.5),
+                             sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    if has_shell:
+        axes[0].plot(t, obs["volume"], color="C0")
+        axes[0].set_ylabel(r"shell volume ($r_c^3$)")
+    ax = axes[-1]
+    for key, label, style in (("pressure_water", "water (virial)", "-"),
+                              ("pressure_outside", "on shell from outside", "-"),
+                              ("pressure_inside", "on shell from inside", "-"),
+                              ("pressure_eos", "equation of state", "--")):
+        if key in obs:
+            ax.plot(t, obs[key], style, label=label, lw=1)
+    ax.set_ylabel(r"pressure ($k_BT/r_c^3$)")
+    ax.set_xlabel(r"time ($\tau$)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=120)
+    plt.close(fig)
+    return pathlib.Path(png_path)
+
+
+def _same_system(a, b) -> bool:
+    import json
+
+    ja, jb = json.loads(a.to_json()), json.loads(b.to_json())
+    keys = ("system", "shell", "fluid", "dpd", "load")
+    return all(ja[k] == jb[k] for k in keys)
+
+
+def run_command(args) -> int:
+    from dpdjax.config import load_config, parse_config
+    from dpdjax.io.hdf5 import OutputError
+
+    config = load_config(args.config)
+    if args.steps is not None:
+        config = config.replace_run(steps=args.steps)
+    out = pathlib.Path(args.out or config.output["path"])
+    paths = output_paths(out)
+    checkpoint_data = None
+    if args.restart:
+        from dpdjax.io import read_checkpoint
+
+        checkpoint_data = read_checkpoint(args.restart)
+        if not _same_system(parse_config(checkpoint_data["config"]), config):
+            raise ValueError(f"restart: {args.restart} was written for a different system; "
+                             "allowed: the config it was written with (only [run] and "
+                             "[output] may change)")
+    for key in ("h5", "checkpoint"):
+        if paths[key].exists() and not args.force and not (
+                key == "checkpoint" and args.restart and
+                pathlib.Path(args.restart).resolve() == paths[key].resolve()):
+            raise OutputError(f"output: {paths[key]} exists; allowed: a new --out, or "
+                                  "--force to overwrite")
+
+    import jax
+
+    if config.run["dtype"] == "float64":
+        jax.config.update("jax_enable_x64", True)
+    from dpdjax import io
+    from dpdjax.runner import CoupledRun
+    from dpdjax.system import build_system
+
+    system, positions, velocities = build_system(config)
+    run = CoupledRun(system)
+    if checkpoint_data is not None:
+        state, nbrs = run.restore(checkpoint_data)
+    else:
+        state, nbrs = run.start(positions, velocities)
+    stop = {"flag": False}
+
+    def on_sigint(signum, frame):
+        if stop["flag"]:        # second Ctrl-C: give up at once
+            raise KeyboardInterrupt
+        stop["flag"] = True
+        print("\ninterrupt: stopping after this chunk and writing a checkpoint "
+              "(Ctrl-C again to abort)", file=sys.stderr)
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        with io.TrajectoryWriter(paths["h5"], run, force=True) as writer:
+            if checkpoint_data is None:
+                writer.write_frame(run, state)
+            result = run.advance(
+                state, nbrs, config.run["steps"], writer=writer,
+                progress=_progress_printer(args.quiet), stop=lambda: stop["flag"],
+                checkpoint=lambda s, n: io.write_checkpoint(paths["checkpoint"], run, s, n))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    io.write_xdmf(paths["h5"], paths["xdmf"])
+    if config.output["plot"]:
+        plot_observables(paths["h5"], paths["png"])
+    if result.reason == "blowup":
+        kept = paths["checkpoint"] if paths["checkpoint"].exists() else "none written yet"
+        print(f"error: {result.message}; last good checkpoint: {kept}", file=sys.stderr)
+        return 3
+    rate = result.steps_per_second
+    print(f"{result.reason}: step {int(result.state.step)}, {rate:.1f} steps/s "
+          f"({rate * system.n_beads:.3g} particle-steps/s, compilation excluded); wrote "
+          f"{paths['h5']}, {paths['xdmf']}, {paths['checkpoint']}"
+          + (f", {paths['png']}" if config.output["plot"] else ""))
+    return 130 if result.reason == "interrupted" else 0
+
+
+def info_command(args) -> int:
+    from dpdjax.io.hdf5 import OutputError, summarize
+
+    path = pathlib.Path(args.file)
+    if not path.exists():
+        raise OutputError(f"info: {path} does not exist; allowed: a file written by "
+                          "dpdjax run")
+    print(summarize(path))
+    return 0
