@@ -1,0 +1,1079 @@
+"""Quasi-static equilibrium of a membrane under load, by energy minimisation.
+
+The equilibrium shape minimises the total potential (membrane energy plus load
+potential) over the free degrees of freedom (DOFs)::
+
+    Pi(x; params, load) = U(x; params) + dp V(x) - sum_i f_i . x_i
+
+* ``U`` is the membrane energy of :func:`dpdjax.membrane.membrane_energy` (S9/S14 + S33).
+* ``dp`` is the pressure *difference* outside minus inside: the work done on the shell
+  by an external excess pressure is ``-dp dV``, so the load potential is ``+dp V``
+  (``V`` the enclosed volume); positive ``dp`` compresses (S66-S71 convention).
+* ``f_i`` are constant ("dead") nodal forces, e.g. on vertex groups (tweezers, S65;
+  axial pull of a GV, S74).
+* Prescribed displacements: a boolean ``[n, 3]`` mask of fixed DOFs, whose positions are
+  ``reference + displacement`` exactly; they are *eliminated* (only the free DOFs are
+  unknowns), so the constraint holds to the last bit.
+
+Rigid-body modes. If the fixed DOFs leave some rigid motions free (a force- or
+pressure-loaded shell: all six), ``make_problem`` pins a minimal set of DOFs, chosen
+by a column-pivoted QR of the remaining rigid modes so that the pinned set is
+statically determinate (it fixes exactly the rigid motions, no deformation). For a
+balanced load the support reactions at the pins vanish at equilibrium (invariance of
+``Pi`` under rigid motions); the result reports them (``pin_reaction``) and the solver
+flags a load that is not balanced.
+
+Convergence. The residual is the largest component of ``dPi/dx`` over the free DOFs.
+The solver stops when ``residual <= rtol * load_scale + atol``, where ``load_scale``
+is the largest nodal load component at the current state: the applied nodal forces
+``f_i - dp dV/dx_i`` over all DOFs and the support reactions at prescribed (non-pin)
+DOFs (the load of a displacement-driven problem), and ``atol`` is a round-off floor,
+``ROUNDOFF_FORCE`` times a force unit of the membrane (moduli x mean edge length +
+kappa_b / mean edge length). Non-convergence raises :class:`NotConvergedError` by
+default, or returns a result with ``converged=False`` and a message
+(``on_failure="return"``/``"warn"``): never silently.
+
+Methods. ``"newton"`` (default): Newton's method on the free DOFs with the exact sparse
+Hessian (assembled from a few Hessian-vector products by distance-2 colouring of the
+mesh graph, :func:`sparse_hessian`), a sparse LU solve, a Levenberg shift when the
+step is not a descent direction, and a backtracking line search. The shells of Table
+S3 are stiff in-plane and soft in bending (condition numbers 1e6-1e8), which is why
+a direct solve beats Krylov methods here. ``"trust-krylov"``, ``"trust-ncg"``,
+``"newton-cg"`` and ``"l-bfgs-b"`` call :func:`scipy.optimize.minimize` with jax
+gradients and Hessian-vector products (products with the cached sparse Hessian).
+Those rely on measurable decreases of ``Pi``, and ``Pi`` carries a round-off of
+~eps x moduli x area (each triangle's energy is a difference of O(1) invariants),
+so on the stiff shells they stall near rtol ~1e-6; the Newton line search accepts a
+step that halves the residual while ``Pi`` stays within that round-off, and gets to
+rtol 1e-9.
+
+Load continuation and buckling (:func:`continuation`): loads are stepped, each solve
+starting from the previous shape. After each step the lowest eigenvalue of the
+Hessian of ``Pi`` on the free DOFs is computed (shift-invert Lanczos on the sparse
+Hessian); the equilibrium is stable while it is positive. Buckling is detected when
+it crosses zero (loss of positive definiteness); the critical load is located by
+bisection between the last stable and the first unstable step, and the shell is then
+pushed along the unstable eigenvector and re-solved to land on the buckled branch
+(the jump in volume is recorded too).
+
+For inverse fitting (implicit differentiation of the equilibrium w.r.t. the
+parameters), :attr:`Problem.potential` is the pure, jax-transformable
+``Pi(free, params, load)``; at a converged ``free``, ``d free / d params =
+-H^-1 d^2 Pi / d free d params`` with ``H`` from :meth:`Problem.hessian`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .membrane import MembraneModel, MembraneParams, Reference, membrane_energy, \
+    reference_geometry
+from .membrane.penalties import enclosed_volume
+from .mesh.core import Mesh
+
+__all__ = [
+    "Load", "Problem", "Equilibrium", "Continuation", "NotConvergedError",
+    "make_problem", "make_load", "dof_mask", "solve", "continuation",
+    "rigid_body_modes", "sparse_hessian", "HessianPattern", "hessian_pattern",
+    "lowest_eigenpairs", "edge_traction_forces", "group_forces", "affine_fit", "biot_strain",
+    "fit_line", "fit_proportional", "rotation_displacements", "sheet_strains",
+    "DEFAULT_RTOL", "ROUNDOFF_FORCE",
+]
+
+DEFAULT_RTOL = 1e-9
+"""Default relative force tolerance: the residual force on every free DOF is below
+1e-9 of the largest nodal load. Far below any measurement here (moduli to 1e-3), and
+reachable in float64 (round-off of the forces is ~1e-13 of the load for these meshes)."""
+
+ROUNDOFF_FORCE = 1e-11
+"""Absolute floor of the tolerance, in units of the membrane's force unit (see module
+docstring): the force round-off of float64 sums over a few thousand triangles, so an
+unloaded state counts as converged instead of chasing noise."""
+
+_LINE_SEARCH_STEPS = 40
+_ARMIJO = 1e-4
+_SHIFT_START = 1e-10
+"""First Levenberg shift, relative to the mean |diagonal| of the Hessian."""
+_SHIFT_GROWTH = 100.0
+_UNBALANCED = 1e-2
+"""A pin reaction above 1e-2 of the load scale means an unbalanced load (a net force or
+torque on a free shell). Below it, a reaction is legitimate: dead forces on a deforming
+shell acquire a torque about the pins of order strain x load (the shell would turn a
+little if free); it is reported in ``Equilibrium.pin_reaction``."""
+_EIGEN_SHIFT = 1e-4
+"""Shift-invert target for the lowest eigenvalue: -1e-4 x the median |diagonal| of H,
+below the soft (bending) part of the spectrum and far from the stiff in-plane part,
+so the Lanczos iteration returns the lowest eigenvalues, negative ones included."""
+
+
+class NotConvergedError(RuntimeError):
+    """The minimiser stopped before the residual force met the tolerance."""
+
+    def __init__(self, message: str, result: "Equilibrium"):
+        super().__init__(message)
+        self.result = result
+
+
+# --------------------------------------------------------------------------- loads
+class Load(NamedTuple):
+    """A load (a pytree: every leaf may be traced or differentiated).
+
+    Attributes:
+      pressure: dp, outside minus inside (positive compresses); scalar.
+      forces: ``[n, 3]`` constant nodal forces.
+      displacements: ``[n, 3]`` prescribed displacements, read at the fixed DOFs only
+        (relative to :attr:`Problem.reference_positions`).
+    """
+
+    pressure: Any
+    forces: Any
+    displacements: Any
+
+
+def make_load(problem_or_n, pressure=0.0, forces=None, displacements=None) -> Load:
+    """A :class:`Load` with arrays of the right shape (zeros where not given)."""
+    n = problem_or_n if isinstance(problem_or_n, int) else problem_or_n.n_vertices
+    zeros = np.zeros((n, 3))
+    forces = zeros if forces is None else np.asarray(forces, dtype=np.float64)
+    displacements = zeros if displacements is None else np.asarray(displacements, np.float64)
+    for name, value in (("forces", forces), ("displacements", displacements)):
+        if value.shape != (n, 3):
+            raise ValueError(f"Load.{name} must have shape ({n}, 3), got {value.shape}")
+    return Load(jnp.asarray(float(pressure)) if np.ndim(pressure) == 0 else pressure,
+                jnp.asarray(forces), jnp.asarray(displacements))
+
+
+def dof_mask(mesh: Mesh, spec: Mapping[Any, str]) -> np.ndarray:
+    """Boolean ``[n, 3]`` mask of fixed DOFs from ``{group: components}``.
+
+    Args:
+      mesh: the mesh (its ``groups`` name vertex sets).
+      spec: keys are group names, index arrays, or ``"all"``; values are strings of
+        components, e.g. ``{"cap_top": "xyz", "all": "z"}``.
+    """
+    mask = np.zeros((mesh.n_vertices, 3), dtype=bool)
+    for key, components in spec.items():
+        if isinstance(key, str):
+            index = np.arange(mesh.n_vertices) if key == "all" else mesh.groups[key]
+        else:
+            index = np.asarray(key)
+        for c in components:
+            mask[index, "xyz".index(c)] = True
+    return mask
+
+
+def group_forces(mesh: Mesh, groups: Mapping[str, Sequence[float]], *,
+                 weights: str = "equal") -> np.ndarray:
+    """``[n, 3]`` nodal forces: a total force per group, spread over its vertices.
+
+    Args:
+      mesh: the mesh.
+      groups: ``{group: total force 3-vector}``.
+      weights: ``"equal"`` (same force on each vertex of the group) or ``"area"``
+        (proportional to each vertex's area share, a third of its triangles' areas).
+    """
+    forces = np.zeros((mesh.n_vertices, 3))
+    share = _vertex_area(mesh) if weights == "area" else np.ones(mesh.n_vertices)
+    for name, total in groups.items():
+        index = mesh.groups[name]
+        w = share[index] / share[index].sum()
+        forces[index] += w[:, None] * np.asarray(total, dtype=np.float64)
+    return forces
+
+
+def edge_traction_forces(mesh: Mesh, group: str, traction) -> np.ndarray:
+    """Consistent nodal forces of a uniform traction on a boundary side of an open mesh.
+
+    Each boundary edge with both ends in ``group`` carries ``traction * length``
+    (traction per unit *reference* length, i.e. a nominal stress times the unit
+    thickness of a 2D sheet), split half to each end. This is the work-consistent load
+    of the linear (CST) element: with it a uniform stress state is an exact discrete
+    equilibrium (patch test), so the strain field of a stretched sheet is uniform up to
+    the boundary. Equal forces per vertex would overload the corners.
+
+    Returns:
+      ``[n, 3]`` forces.
+    """
+    members = np.zeros(mesh.n_vertices, dtype=bool)
+    members[mesh.groups[group]] = True
+    edges = mesh.boundary_edges
+    edges = edges[members[edges[:, 0]] & members[edges[:, 1]]]
+    if not len(edges):
+        raise ValueError(f"group {group!r} of mesh '{mesh.name}' holds no boundary edge")
+    length = np.linalg.norm(mesh.vertices[edges[:, 1]] - mesh.vertices[edges[:, 0]], axis=1)
+    forces = np.zeros((mesh.n_vertices, 3))
+    load = 0.5 * length[:, None] * np.asarray(traction, dtype=np.float64)[None, :]
+    np.add.at(forces, edges[:, 0], load)
+    np.add.at(forces, edges[:, 1], load)
+    return forces
+
+
+def rotation_displacements(positions, index, angle, axis=(0.0, 0.0, 1.0),
+                           centre=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """``[n, 3]`` displacements that turn the vertices ``index`` rigidly by ``angle``.
+
+    Zero elsewhere. Used for GV torsion (S3.3): the two caps turned by +-theta/2.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    rot = np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx  # Rodrigues
+    out = np.zeros_like(x)
+    rel = x[index] - np.asarray(centre, dtype=np.float64)
+    out[index] = rel @ rot.T - rel
+    return out
+
+
+def _vertex_area(mesh: Mesh) -> np.ndarray:
+    """A third of the area of the triangles around each vertex (``[n]``)."""
+    x1, x2, x3 = (mesh.vertices[mesh.triangles[:, k]] for k in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(x2 - x1, x3 - x1), axis=1)
+    share = np.zeros(mesh.n_vertices)
+    for k in range(3):
+        np.add.at(share, mesh.triangles[:, k], area / 3.0)
+    return share
+
+
+# --------------------------------------------------------------------------- rigid modes
+def rigid_body_modes(positions) -> np.ndarray:
+    """Orthonormal ``[3n, 6]`` basis of the rigid motions (3 translations, 3 rotations
+    about the centroid) of the vertex set ``positions`` (``[n, 3]``)."""
+    x = np.asarray(positions, dtype=np.float64)
+    rel = x - x.mean(axis=0)
+    n = len(x)
+    modes = np.zeros((n, 3, 6))
+    for k in range(3):
+        modes[:, k, k] = 1.0
+        e = np.zeros(3)
+        e[k] = 1.0
+        modes[:, :, 3 + k] = np.cross(e, rel)
+    q, _ = np.linalg.qr(modes.reshape(3 * n, 6))
+    return q
+
+
+def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all") -> np.ndarray:
+    """Flat indices of a minimal statically determinate set of DOFs to pin.
+
+    The rigid motions that the fixed DOFs leave free are ``R z`` with ``z`` in the null
+    space of ``R[fixed]``. Candidate DOFs are those of the vertex nearest the centroid
+    (A) and, for each principal axis of the vertex cloud, of the vertex farthest out
+    along it and nearest to the axis line through A: the 3-2-1 rule on the principal
+    axes, so that a deformation symmetric about those axes moves no pinned DOF. DOFs
+    are taken greedily, A first, whenever they raise the rank of the pinned set.
+    """
+    x = np.asarray(positions, dtype=np.float64)
+    modes = rigid_body_modes(x)
+    if which == "translations":
+        modes = np.tile(np.eye(3), (len(x), 1))
+    if fixed_flat.any():
+        modes = modes @ scipy.linalg.null_space(modes[fixed_flat], rcond=1e-9)
+    k = modes.shape[1]
+    if k == 0:
+        return np.zeros(0, dtype=np.int64)
+    centre = x.mean(axis=0)
+    anchor = int(np.argmin(np.linalg.norm(x - centre, axis=1)))
+    rel = x - x[anchor]
+    _, _, axes = np.linalg.svd(x - centre, full_matrices=False)
+    candidates = [anchor]
+    for e in axes:
+        along = rel @ e
+        off = np.linalg.norm(rel - along[:, None] * e[None, :], axis=1)
+        far = np.abs(along) >= 0.5 * np.abs(along).max()
+        candidates.append(int(np.flatnonzero(far)[np.argmin(off[far])]))
+    dofs = [3 * v + c for v in dict.fromkeys(candidates) for c in range(3)]
+    dofs += list(range(3 * len(x)))  # fallback: any DOF (degenerate clouds)
+    chosen = []
+    for d in dofs:
+        if fixed_flat[d] or d in chosen:
+            continue
+        if np.linalg.matrix_rank(modes[chosen + [d]], tol=1e-9) > len(chosen):
+            chosen.append(d)
+            if len(chosen) == k:
+                break
+    return np.sort(np.asarray(chosen, dtype=np.int64))
+
+
+# --------------------------------------------------------------------------- sparse Hessian
+@dataclasses.dataclass(frozen=True, eq=False)
+class HessianPattern:
+    """Sparsity of the Hessian of a mesh energy and the colouring that recovers it.
+
+    Attributes:
+      n_vertices: n.
+      rows, cols: vertex pairs ``(i, j)`` (both orders, diagonal included) that share a
+        triangle or a dihedral: the only non-zero 3x3 blocks, except those in the rows
+        and columns of ``dense``.
+      colour: ``[n]`` colour of each vertex (-1 for dense vertices); two vertices of the
+        same colour share no neighbour, so one product ``H v_c`` per colour and
+        component recovers all their columns (distance-2 colouring).
+      dense: vertices coupled to every vertex (the GV cone tips when the anisotropy
+        axis follows them, S55); their columns are computed by unit products.
+    """
+
+    n_vertices: int
+    rows: np.ndarray
+    cols: np.ndarray
+    colour: np.ndarray
+    dense: np.ndarray
+
+    @property
+    def n_colours(self) -> int:
+        return int(self.colour.max(initial=-1)) + 1
+
+    def seeds(self) -> np.ndarray:
+        """``[3 (n_colours + n_dense), 3n]`` probe vectors."""
+        n = self.n_vertices
+        out = []
+        for c in range(self.n_colours):
+            members = np.flatnonzero(self.colour == c)
+            for k in range(3):
+                v = np.zeros((n, 3))
+                v[members, k] = 1.0
+                out.append(v.reshape(-1))
+        for d in self.dense:
+            for k in range(3):
+                v = np.zeros((n, 3))
+                v[d, k] = 1.0
+                out.append(v.reshape(-1))
+        return np.asarray(out).reshape(-1, 3 * n)
+
+    def assemble(self, products: np.ndarray) -> scipy.sparse.csr_matrix:
+        """The ``[3n, 3n]`` sparse Hessian from the products ``H @ seeds().T``.
+
+        Args:
+          products: ``[n_seeds, 3n]``, row ``s`` is ``H @ seeds()[s]``.
+        """
+        n = self.n_vertices
+        prod = np.asarray(products).reshape(-1, n, 3)
+        keep = (self.colour[self.rows] >= 0) & (self.colour[self.cols] >= 0)
+        i, j = self.rows[keep], self.cols[keep]
+        # block (i, j)[a, b] = (H v_{colour(j), b})[3 i + a]
+        blocks = prod[3 * self.colour[j][:, None] + np.arange(3)[None, :], i[:, None], :]
+        blocks = np.transpose(blocks, (0, 2, 1))  # [pair, a, b]
+        r = (3 * i[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
+        c = (3 * j[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
+        data, rr, cc = [blocks.ravel()], [r.ravel()], [c.ravel()]
+        offset = 3 * self.n_colours
+        is_dense = np.zeros(n, dtype=bool)
+        is_dense[self.dense] = True
+        light = np.flatnonzero(~np.repeat(is_dense, 3))  # flat DOFs of non-dense vertices
+        for s, d in enumerate(self.dense):
+            for b in range(3):
+                column = prod[offset + 3 * s + b].reshape(-1)   # H[:, 3 d + b]
+                data += [column, column[light]]                  # the column; the row
+                rr += [np.arange(3 * n), np.full(len(light), 3 * d + b)]
+                cc += [np.full(3 * n, 3 * d + b), light]
+        h = scipy.sparse.coo_matrix((np.concatenate(data), (np.concatenate(rr),
+                                     np.concatenate(cc))), shape=(3 * n, 3 * n)).tocsr()
+        h.sum_duplicates()
+        return h
+
+
+def hessian_pattern(triangles, dihedrals, n_vertices: int,
+                    dense: Sequence[int] = ()) -> HessianPattern:
+    """Build the :class:`HessianPattern` of an energy of triangles and dihedrals."""
+    blocks = [np.asarray(triangles, dtype=np.int64)]
+    if len(dihedrals):
+        blocks.append(np.asarray(dihedrals, dtype=np.int64))
+    rows, cols = [], []
+    for cells in blocks:
+        k = cells.shape[1]
+        rows.append(np.repeat(cells, k, axis=1).ravel())
+        cols.append(np.tile(cells, (1, k)).ravel())
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    key = np.unique(rows * n_vertices + cols)
+    rows, cols = key // n_vertices, key % n_vertices
+    dense = np.asarray(sorted(set(int(d) for d in dense)), dtype=np.int64)
+    is_dense = np.zeros(n_vertices, dtype=bool)
+    is_dense[dense] = True
+    # Distance-2 greedy colouring of the non-dense vertices.
+    keep = ~is_dense[rows] & ~is_dense[cols]
+    graph = scipy.sparse.coo_matrix((np.ones(keep.sum()), (rows[keep], cols[keep])),
+                                    shape=(n_vertices, n_vertices)).tocsr()
+    two = (graph @ graph).tocsr()
+    colour = -np.ones(n_vertices, dtype=np.int64)
+    for v in np.flatnonzero(~is_dense):
+        near = two.indices[two.indptr[v]:two.indptr[v + 1]]
+        used = set(colour[near][colour[near] >= 0].tolist())
+        c = 0
+        while c in used:
+            c += 1
+        colour[v] = c
+    return HessianPattern(n_vertices, rows, cols, colour, dense)
+
+
+def sparse_hessian(hvp_batch: Callable, x, pattern: HessianPattern):
+    """Sparse ``[3n, 3n]`` Hessian from batched Hessian-vector products.
+
+    Args:
+      hvp_batch: ``(x, seeds [s, 3n]) -> [s, 3n]``, the products ``H(x) seeds[s]``.
+      x: the point (any shape the products accept).
+      pattern: from :func:`hessian_pattern`.
+    """
+    return pattern.assemble(np.asarray(hvp_batch(x, jnp.asarray(pattern.seeds()))))
+
+
+def lowest_eigenpairs(matrix, k: int = 1, mass=None, *, shift: float | None = None):
+    """The ``k`` lowest eigenpairs of a sparse symmetric matrix (shift-invert Lanczos).
+
+    Args:
+      matrix: ``[m, m]`` sparse symmetric (e.g. a Hessian on the free DOFs).
+      k: number of eigenpairs.
+      mass: optional ``[m]`` positive diagonal mass: solves ``K v = w M v``.
+      shift: the shift-invert target (default ``-_EIGEN_SHIFT`` x median |diag|).
+
+    Returns:
+      ``(values [k] ascending, vectors [m, k])``.
+    """
+    matrix = scipy.sparse.csc_matrix(matrix)
+    size = matrix.shape[0]
+    if mass is not None:
+        scale = scipy.sparse.diags(1.0 / np.sqrt(np.asarray(mass, dtype=np.float64)))
+        matrix = (scale @ matrix @ scale).tocsc()
+    if shift is None:
+        shift = -_EIGEN_SHIFT * float(np.median(np.abs(matrix.diagonal())))
+    if size <= max(3 * k + 2, 200):
+        values, vectors = scipy.linalg.eigh(matrix.toarray())
+        values, vectors = values[:k], vectors[:, :k]
+    else:
+        rng = np.random.default_rng(0)  # a fixed start vector: reproducible runs
+        values, vectors = scipy.sparse.linalg.eigsh(matrix, k=k, sigma=shift, which="LM",
+                                                    v0=rng.standard_normal(size))
+        order = np.argsort(values)
+        values, vectors = values[order], vectors[:, order]
+    if mass is not None:
+        vectors = vectors / np.sqrt(np.asarray(mass))[:, None]
+    return values, vectors
+
+
+# --------------------------------------------------------------------------- the problem
+@dataclasses.dataclass(frozen=True, eq=False)
+class Problem:
+    """A membrane, its constraints and the compiled functions of its potential.
+
+    Build with :func:`make_problem`. Hashable by identity (a valid jit static argument).
+
+    Attributes:
+      ref: the stress-free :class:`~dpdjax.membrane.Reference`.
+      model: the static :class:`~dpdjax.membrane.MembraneModel`.
+      reference_positions: ``[n, 3]`` positions from which displacements are measured
+        (usually the stress-free mesh); pinned DOFs stay at these values.
+      fixed: ``[n, 3]`` bool, the DOFs eliminated (prescribed ones and pins).
+      prescribed: ``[n, 3]`` bool, the user's prescribed DOFs (a subset of ``fixed``).
+      free_index: flat indices of the free DOFs (the unknowns), ``[m]``.
+      pin_index: flat indices of the rigid-body pins, ``[p]``, ``p <= 6``.
+      pattern: the Hessian sparsity and colouring.
+      force_unit: the membrane's force unit (moduli x edge + kappa_b / edge) at the
+        parameters given to make_problem, for the round-off floor of the tolerance.
+      closed: whether the mesh encloses a volume (pressure loads need it).
+    """
+
+    ref: Reference
+    model: MembraneModel
+    reference_positions: np.ndarray
+    fixed: np.ndarray
+    prescribed: np.ndarray
+    free_index: np.ndarray
+    pin_index: np.ndarray
+    pattern: HessianPattern
+    mean_edge: float
+    closed: bool
+    _fns: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.reference_positions)
+
+    @property
+    def n_free(self) -> int:
+        return len(self.free_index)
+
+    # -- pure functions (jax-transformable) --------------------------------------------
+    def positions(self, free, load: Load):
+        """``[n, 3]`` positions from the free DOFs: fixed DOFs at reference +
+        prescribed displacement (pins: reference)."""
+        base = jnp.asarray(self.reference_positions) + jnp.where(
+            jnp.asarray(self.prescribed), load.displacements, 0.0)
+        return base.reshape(-1).at[jnp.asarray(self.free_index)].set(free).reshape(-1, 3)
+
+    def full_potential(self, x, params: MembraneParams, load: Load):
+        """``Pi`` of full ``[n, 3]`` positions (module docstring)."""
+        value = membrane_energy(x, self.ref, params, self.model) - jnp.sum(load.forces * x)
+        if self.closed:
+            value = value + load.pressure * enclosed_volume(x, self.ref.triangles)
+        return value
+
+    def potential(self, free, params: MembraneParams, load: Load):
+        """``Pi(free, params, load)``: the pure function the solver minimises."""
+        return self.full_potential(self.positions(free, load), params, load)
+
+    def free_values(self, positions) -> np.ndarray:
+        """The free DOFs of ``[n, 3]`` positions."""
+        return np.asarray(positions, dtype=np.float64).reshape(-1)[self.free_index]
+
+    # -- compiled pieces ----------------------------------------------------------------
+    def _compiled(self, name):
+        if name not in self._fns:
+            self._fns.update(_compile(self))
+        return self._fns[name]
+
+    def value_and_grad(self, free, params, load):
+        """``(Pi, dPi/dfree)`` (jit; one compiled evaluation gives everything)."""
+        value, grad, _ = self.evaluate(free, params, load)
+        return value, grad.reshape(-1)[self.free_index]
+
+    def evaluate(self, free, params, load):
+        """``(Pi, dPi/dx [n, 3], applied nodal load f - dp dV/dx [n, 3])`` (jit)."""
+        return self._compiled("evaluate")(free, params, load)
+
+    def hvp(self, free, params, load, v):
+        """``H v`` on the free DOFs (jit)."""
+        return self._compiled("hvp")(free, params, load, v)
+
+    def hessian(self, free, params, load) -> scipy.sparse.csr_matrix:
+        """Sparse Hessian of ``Pi`` on the free DOFs, ``[m, m]``."""
+        x = self.positions(jnp.asarray(free), load).reshape(-1)
+        full = sparse_hessian(lambda y, s: self._compiled("full_hvp_batch")(
+            y, params, load, s), x, self.pattern)
+        return full[self.free_index][:, self.free_index].tocsr()
+
+
+def _compile(problem: Problem) -> dict:
+    def full_flat(y, params, load):
+        return problem.full_potential(y.reshape(-1, 3), params, load)
+
+    grad_full = jax.grad(full_flat)
+
+    def full_hvp_batch(y, params, load, seeds):
+        # lax.map, not vmap: XLA's CPU scatter-add of a vmapped gradient is ~5x slower
+        # per product than a loop of single products (measured, jax 0.12).
+        return jax.lax.map(lambda s: jax.jvp(lambda z: grad_full(z, params, load),
+                                             (y,), (s,))[1], seeds)
+
+    def hvp(free, params, load, v):
+        g = jax.grad(problem.potential)
+        return jax.jvp(lambda f: g(f, params, load), (free,), (v,))[1]
+
+    def evaluate(free, params, load):
+        x = problem.positions(free, load)
+        value, grad = jax.value_and_grad(problem.full_potential)(x, params, load)
+        applied = load.forces
+        if problem.closed:
+            applied = applied - load.pressure * jax.grad(enclosed_volume)(
+                x, problem.ref.triangles)
+        return value, grad, applied
+
+    return {"evaluate": jax.jit(evaluate), "hvp": jax.jit(hvp),
+            "full_hvp_batch": jax.jit(full_hvp_batch)}
+
+
+def make_problem(mesh: Mesh, params: MembraneParams | None = None, *,
+                 model: MembraneModel = MembraneModel(), ref: Reference | None = None,
+                 fixed: np.ndarray | Mapping | None = None, pin_rigid: str = "all",
+                 reference_positions=None, **reference_kwargs) -> Problem:
+    """Set up a quasi-static problem.
+
+    Args:
+      mesh: the membrane (its vertices are the stress-free shape unless ``ref`` given).
+      params: membrane parameters, only to size the round-off floor of the tolerance
+        (:data:`ROUNDOFF_FORCE`); may differ from those passed to :func:`solve`.
+      model: which energy terms are on.
+      ref: a precomputed reference; default ``reference_geometry(mesh, **reference_kwargs)``.
+      fixed: prescribed DOFs, a bool ``[n, 3]`` mask or a :func:`dof_mask` spec.
+      pin_rigid: ``"all"`` (default) pins a minimal set of DOFs to remove the rigid
+        motions that ``fixed`` leaves (module docstring); ``"translations"`` pins only
+        translations: right for a shell held by dead *tensile* forces, whose rotations
+        are stiffened by the load (``r^T H r = sum f . x_perp > 0``), so it turns freely
+        to its torque-free orientation instead of loading the pins with a couple;
+        ``"none"`` keeps all rigid modes (singular Hessian).
+      reference_positions: displacements are measured from these (default mesh
+        vertices).
+      **reference_kwargs: passed to :func:`~dpdjax.membrane.reference_geometry`
+        (``axis=``, ``spontaneous_angle=``).
+
+    Returns:
+      A :class:`Problem`.
+    """
+    if ref is None:
+        ref = reference_geometry(mesh, **reference_kwargs)
+    n = mesh.n_vertices
+    if fixed is None:
+        prescribed = np.zeros((n, 3), dtype=bool)
+    elif isinstance(fixed, Mapping):
+        prescribed = dof_mask(mesh, fixed)
+    else:
+        prescribed = np.asarray(fixed, dtype=bool)
+        if prescribed.shape != (n, 3):
+            raise ValueError(f"fixed mask must have shape ({n}, 3), got {prescribed.shape}")
+    x0 = np.asarray(mesh.vertices if reference_positions is None else reference_positions,
+                    dtype=np.float64)
+    if pin_rigid not in ("all", "translations", "none"):
+        raise ValueError(f"pin_rigid must be 'all', 'translations' or 'none', got {pin_rigid!r}")
+    pins = (_rigid_pins(x0, prescribed.reshape(-1), pin_rigid) if pin_rigid != "none"
+            else np.zeros(0, dtype=np.int64))
+    fixed_mask = prescribed.copy().reshape(-1)
+    fixed_mask[pins] = True
+    dense = ref.axis_vertices if (model.elasticity == "orthotropic"
+                                  and ref.axis_vertices is not None) else ()
+    if model.area_penalty or model.volume_penalty:
+        raise NotImplementedError("the global area/volume penalties couple every vertex "
+                                  "(dense Hessian); the quasi-static solver does not "
+                                  "support them")
+    pattern = hessian_pattern(mesh.triangles, mesh.dihedrals, n, dense)
+    edge = float(np.mean(np.linalg.norm(mesh.vertices[mesh.edges[:, 1]]
+                                        - mesh.vertices[mesh.edges[:, 0]], axis=1)))
+    problem = Problem(ref=ref, model=model, reference_positions=x0,
+                      fixed=fixed_mask.reshape(n, 3), prescribed=prescribed,
+                      free_index=np.flatnonzero(~fixed_mask), pin_index=pins,
+                      pattern=pattern, mean_edge=edge, closed=mesh.closed)
+    return problem
+
+
+def _force_unit(problem: Problem, params: MembraneParams) -> float:
+    moduli = sum(abs(float(getattr(params, k))) for k in (
+        "area_modulus", "shear_modulus", "longitudinal_shear", "anisotropic_stiffness"))
+    return moduli * problem.mean_edge + abs(float(params.bending)) / problem.mean_edge
+
+
+# --------------------------------------------------------------------------- solve
+@dataclasses.dataclass
+class Equilibrium:
+    """Result of :func:`solve`.
+
+    Attributes:
+      positions: ``[n, 3]`` equilibrium positions.
+      free: ``[m]`` free DOFs (pass as ``initial`` to continue from this state).
+      energy: membrane energy U.
+      potential: total potential Pi (U + load potential).
+      residual: max |dPi/dx| over the free DOFs.
+      tolerance: the residual the solver had to reach (rtol * load_scale + atol).
+      load_scale: max nodal load component (module docstring).
+      iterations: outer iterations (Newton steps, or scipy's nit).
+      converged: residual <= tolerance.
+      message: what happened.
+      reactions: ``[n, 3]`` support forces dPi/dx at the fixed DOFs (zero at free DOFs);
+        what the supports must push with to hold the prescribed displacements.
+      pin_reaction: max |reaction| at the rigid-body pins (~0 for a balanced load).
+      volume: enclosed volume (closed meshes; nan otherwise).
+    """
+
+    positions: np.ndarray
+    free: np.ndarray
+    energy: float
+    potential: float
+    residual: float
+    tolerance: float
+    load_scale: float
+    iterations: int
+    converged: bool
+    message: str
+    reactions: np.ndarray
+    pin_reaction: float
+    volume: float
+
+
+def solve(problem: Problem, params: MembraneParams, load: Load, initial=None, *,
+          method: str = "newton", rtol: float = DEFAULT_RTOL, atol: float | None = None,
+          max_iter: int = 100, on_failure: str = "raise") -> Equilibrium:
+    """Minimise ``Pi`` over the free DOFs (module docstring).
+
+    Args:
+      problem: from :func:`make_problem`.
+      params: membrane parameters.
+      load: from :func:`make_load`.
+      initial: ``[m]`` free DOFs or ``[n, 3]`` positions to start from (default the
+        reference positions, i.e. the stress-free shape).
+      method: ``"newton"`` (sparse direct), or ``"trust-krylov"``, ``"trust-ncg"``,
+        ``"newton-cg"``, ``"l-bfgs-b"`` (scipy.optimize.minimize).
+      rtol: relative force tolerance (to the load scale).
+      atol: absolute force tolerance; default ``ROUNDOFF_FORCE`` x force unit.
+      max_iter: iteration limit.
+      on_failure: ``"raise"`` (NotConvergedError, default), ``"warn"`` or ``"return"``;
+        the result always carries ``converged`` and ``message``.
+
+    Returns:
+      An :class:`Equilibrium`.
+    """
+    if on_failure not in ("raise", "warn", "return"):
+        raise ValueError(f"on_failure must be 'raise', 'warn' or 'return', got {on_failure!r}")
+    if not problem.closed and float(np.max(np.abs(np.asarray(load.pressure)))) != 0.0:
+        raise ValueError("a pressure load needs a closed mesh")
+    if atol is None:
+        atol = ROUNDOFF_FORCE * _force_unit(problem, params)
+    if initial is None:
+        free = problem.free_values(problem.reference_positions)
+    else:
+        initial = np.asarray(initial, dtype=np.float64)
+        free = problem.free_values(initial) if initial.ndim == 2 else initial.copy()
+    params = jax.tree.map(jnp.asarray, params)
+
+    def tolerance(free):
+        _, grad, applied = (np.asarray(a) for a in problem.evaluate(jnp.asarray(free),
+                                                                    params, load))
+        support = np.abs(grad[problem.prescribed]) if problem.prescribed.any() else [0.0]
+        scale = max(float(np.max(np.abs(applied))), float(np.max(support)))
+        return rtol * scale + atol, scale
+
+    method_l = method.lower()
+    if method_l == "newton":
+        free, iterations, message = _newton(problem, params, load, free, tolerance, max_iter)
+    elif method_l in ("trust-krylov", "trust-ncg", "newton-cg", "l-bfgs-b"):
+        free, iterations, message = _scipy_minimize(problem, params, load, free, tolerance,
+                                                    max_iter, method_l)
+    else:
+        raise ValueError(f"unknown method {method!r}; use 'newton', 'trust-krylov', "
+                         "'trust-ncg', 'newton-cg' or 'l-bfgs-b'")
+    return _finish(problem, params, load, free, tolerance, iterations, message, on_failure)
+
+
+def _finish(problem, params, load, free, tolerance, iterations, message, on_failure):
+    free_j = jnp.asarray(free)
+    value, grad = problem.value_and_grad(free_j, params, load)
+    residual = float(np.max(np.abs(np.asarray(grad)), initial=0.0))
+    tol, scale = tolerance(free)
+    x = np.asarray(problem.positions(free_j, load))
+    _, full_grad, _ = problem.evaluate(free_j, params, load)
+    reactions = np.where(problem.fixed, np.asarray(full_grad), 0.0)
+    pins = reactions.reshape(-1)[problem.pin_index]
+    pin_reaction = float(np.max(np.abs(pins), initial=0.0))
+    converged = bool(np.isfinite(residual) and residual <= tol)
+    if converged and pin_reaction > _UNBALANCED * scale:
+        converged = False
+        message = (f"the load is not balanced: the rigid-body pins carry a reaction of "
+                   f"{pin_reaction:.3e} (load scale {scale:.3e}); a free shell needs a "
+                   "self-equilibrated load")
+    if not converged and "not balanced" not in message:
+        message = (f"not converged after {iterations} iterations: residual force "
+                   f"{residual:.3e} > tolerance {tol:.3e} ({message})")
+    elif converged:
+        message = f"converged in {iterations} iterations: residual {residual:.3e} <= {tol:.3e}"
+    result = Equilibrium(
+        positions=x, free=np.asarray(free), energy=float(membrane_energy(
+            jnp.asarray(x), problem.ref, params, problem.model)),
+        potential=float(value), residual=residual, tolerance=tol, load_scale=scale,
+        iterations=int(iterations), converged=converged, message=message,
+        reactions=reactions, pin_reaction=pin_reaction,
+        volume=float(enclosed_volume(jnp.asarray(x), problem.ref.triangles))
+        if problem.closed else float("nan"))
+    if not converged:
+        if on_failure == "raise":
+            raise NotConvergedError(message, result)
+        if on_failure == "warn":
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
+    return result
+
+
+def _newton(problem, params, load, free, tolerance, max_iter):
+    """Damped Newton with the sparse Hessian; returns (free, iterations, message)."""
+    vg = problem.value_and_grad
+    value, grad = (np.asarray(a) for a in vg(jnp.asarray(free), params, load))
+    noise = _energy_noise(problem, params, load)
+    for it in range(max_iter + 1):
+        residual = float(np.max(np.abs(grad), initial=0.0))
+        tol, _ = tolerance(free)
+        if not np.isfinite(residual):
+            return free, it, "non-finite force (the shape blew up)"
+        if residual <= tol:
+            return free, it, "residual below tolerance"
+        if it == max_iter:
+            break
+        hess = problem.hessian(free, params, load).tocsc()
+        scale = float(np.mean(np.abs(hess.diagonal()))) or 1.0
+        shift, accepted = 0.0, False
+        identity = scipy.sparse.identity(hess.shape[0], format="csc")
+        for _ in range(12):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error", scipy.sparse.linalg.MatrixRankWarning)
+                    step = -scipy.sparse.linalg.splu(hess + shift * identity).solve(grad)
+            except (RuntimeError, scipy.sparse.linalg.MatrixRankWarning):
+                step = None
+            slope = float(grad @ step) if step is not None else np.nan
+            if step is not None and np.all(np.isfinite(step)) and slope < 0:
+                accepted, t = _line_search(vg, params, load, free, value, grad, step, slope,
+                                           noise)
+                if accepted:
+                    break
+            shift = _SHIFT_START * scale if shift == 0.0 else shift * _SHIFT_GROWTH
+        if not accepted:
+            return free, it, "no descent step found (line search failed at every shift)"
+        free = free + t * step
+        value, grad = (np.asarray(a) for a in vg(jnp.asarray(free), params, load))
+    return free, max_iter, "iteration limit reached"
+
+
+def _energy_noise(problem, params, load) -> float:
+    """Round-off of Pi: each triangle's energy is a difference of O(1) invariants
+    (alpha = a c - 1, ...), so Pi carries an absolute error ~ eps x moduli x area,
+    whatever the strain; plus that of the load terms. A safety factor 1e3."""
+    x = problem.reference_positions
+    area = float(np.sum(np.asarray(problem.ref.area)))
+    moduli = _force_unit(problem, params) / problem.mean_edge
+    loads = float(np.sum(np.abs(np.asarray(load.forces) * x)))
+    if problem.closed:
+        loads += abs(float(load.pressure)) * abs(float(problem.ref.total_volume))
+    return 1e3 * np.finfo(np.float64).eps * (moduli * area + loads
+                                             + abs(float(params.bending)) * len(x))
+
+
+def _line_search(vg, params, load, free, value, grad, step, slope, noise):
+    """Backtracking: Armijo on Pi, or (for round-off-limited final steps) a halving of
+    the residual with Pi unchanged to within its round-off ``noise``."""
+    norm0 = float(np.max(np.abs(grad)))
+    t = 1.0
+    for _ in range(_LINE_SEARCH_STEPS):
+        trial_value, trial_grad = vg(jnp.asarray(free + t * step), params, load)
+        trial_value = float(trial_value)
+        if np.isfinite(trial_value):
+            if trial_value <= value + _ARMIJO * t * slope:
+                return True, t
+            if (trial_value <= value + noise
+                    and float(np.max(np.abs(np.asarray(trial_grad)))) < 0.5 * norm0):
+                return True, t
+        t *= 0.5
+    return False, 0.0
+
+
+def _scipy_minimize(problem, params, load, free, tolerance, max_iter, method):
+    cache = {}
+
+    def fun(f):
+        value, grad = problem.value_and_grad(jnp.asarray(f), params, load)
+        return float(value), np.asarray(grad)
+
+    def hessp(f, p):
+        key = f.tobytes()
+        if cache.get("key") != key:
+            cache.update(key=key, hess=problem.hessian(f, params, load))
+        return cache["hess"] @ p
+
+    tol, _ = tolerance(free)
+    options = {"maxiter": max_iter}
+    if method == "l-bfgs-b":
+        options.update(gtol=tol, ftol=0.0, maxcor=30)
+    elif method in ("trust-krylov", "trust-ncg"):
+        options.update(gtol=tol)
+    else:
+        options.update(xtol=1e-14)
+    out = scipy.optimize.minimize(fun, free, jac=True, method=method,
+                                  hessp=None if method == "l-bfgs-b" else hessp,
+                                  options=options)
+    return np.asarray(out.x), int(getattr(out, "nit", 0)), f"scipy {method}: {out.message}"
+
+
+# --------------------------------------------------------------------------- continuation
+@dataclasses.dataclass
+class Continuation:
+    """Result of :func:`continuation`.
+
+    Attributes:
+      values: ``[k]`` load parameters stepped through.
+      states: the :class:`Equilibrium` at each value (on the buckled branch after the
+        instability).
+      lowest_eigenvalue: ``[k]`` lowest eigenvalue of the Hessian of Pi on the free
+        DOFs at each *pre-jump* state (nan if not computed).
+      stable: ``[k]`` bool, lowest eigenvalue > 0.
+      critical: the critical load (first loss of positive definiteness), located by
+        bisection to ``critical_bracket``; None if the path stayed stable.
+      critical_bracket: ``(last stable, first unstable)`` load values.
+      jump: ``(volume before, volume after)`` the buckling jump (closed meshes).
+    """
+
+    values: np.ndarray
+    states: list
+    lowest_eigenvalue: np.ndarray
+    stable: np.ndarray
+    critical: float | None = None
+    critical_bracket: tuple | None = None
+    jump: tuple | None = None
+
+    @property
+    def volumes(self) -> np.ndarray:
+        return np.array([s.volume for s in self.states])
+
+
+def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
+                 values: Sequence[float], *, initial=None, check_stability: bool = True,
+                 bisections: int = 6, kick: float = 0.05, stop_after_buckling: int | None = None,
+                 solve_kwargs: Mapping | None = None) -> Continuation:
+    """Step a load, reusing the previous shape, and detect the first instability.
+
+    Args:
+      problem, params: as for :func:`solve`.
+      load_of: ``value -> Load`` (e.g. ``lambda p: make_load(problem, pressure=p)``).
+      values: increasing load parameters.
+      initial: starting shape (default reference).
+      check_stability: compute the lowest Hessian eigenvalue at each step.
+      bisections: bisection steps on the critical load once it is bracketed.
+      kick: after the instability, displace along the unstable mode by ``kick`` x the
+        mean edge length (max vertex displacement) before re-solving.
+      stop_after_buckling: stop that many steps after the jump (None: run all values).
+      solve_kwargs: extra arguments for :func:`solve`.
+
+    Returns:
+      A :class:`Continuation`.
+    """
+    kwargs = dict(solve_kwargs or {})
+    kwargs.setdefault("on_failure", "return")
+    values = np.asarray(values, dtype=np.float64)
+    states, eig, current = [], [], initial
+    critical = bracket = jump = None
+    last_stable = (None, None)  # (value, free)
+    after = 0
+    for value in values:
+        state = solve(problem, params, load_of(value), current, **kwargs)
+        if not state.converged:
+            raise NotConvergedError(f"continuation at load {value:g}: {state.message}", state)
+        lam, vec = (np.nan, None)
+        if check_stability and critical is None:
+            vals, vecs = lowest_eigenpairs(problem.hessian(state.free, params, load_of(value)))
+            lam, vec = float(vals[0]), vecs[:, 0]
+            if lam > 0:
+                last_stable = (value, state.free)
+            else:
+                lo, free_lo = last_stable
+                lo = values[0] if lo is None else lo
+                hi, free_hi = value, state.free
+                for _ in range(bisections if free_lo is not None else 0):
+                    mid = 0.5 * (lo + hi)
+                    trial = solve(problem, params, load_of(mid), free_lo, **kwargs)
+                    val, v = lowest_eigenpairs(problem.hessian(trial.free, params,
+                                                               load_of(mid)))
+                    if val[0] > 0:
+                        lo, free_lo = mid, trial.free
+                    else:
+                        hi, free_hi, vec = mid, trial.free, v[:, 0]
+                critical, bracket = 0.5 * (lo + hi), (float(lo), float(hi))
+                before = state.volume
+                amplitude = kick * problem.mean_edge / max(np.max(np.abs(vec)), 1e-300)
+                best = None
+                for sign in (1.0, -1.0):  # both directions of the mode; keep the lower Pi
+                    trial = solve(problem, params, load_of(value),
+                                  state.free + sign * amplitude * vec, **kwargs)
+                    if trial.converged and (best is None or trial.potential < best.potential):
+                        best = trial
+                if best is not None:
+                    state = best
+                jump = (before, state.volume)
+        eig.append(lam)
+        states.append(state)
+        current = state.free
+        if critical is not None:
+            after += 1
+            if stop_after_buckling is not None and after > stop_after_buckling:
+                break
+    eig = np.asarray(eig)
+    return Continuation(values=values[:len(states)], states=states, lowest_eigenvalue=eig,
+                        stable=eig > 0, critical=critical, critical_bracket=bracket, jump=jump)
+
+
+# --------------------------------------------------------------------------- measuring
+def affine_fit(reference, positions, mask=None, dims: int = 2):
+    """Least-squares affine map ``x = F X + t`` over the vertices ``mask``.
+
+    Used to measure the (bulk) strain of a sheet: ``eps = (F + F^T)/2 - 1`` (small
+    strain), the shear ``gamma = F_xy + F_yx``.
+
+    Args:
+      reference: ``[n, 3]`` reference positions X.
+      positions: ``[n, 3]`` deformed positions x.
+      mask: bool ``[n]`` or index array of the vertices to fit (default all).
+      dims: fit the first ``dims`` coordinates (2 for a sheet in the xy-plane).
+
+    Returns:
+      ``(F [dims, dims], t [dims])``.
+    """
+    X = np.asarray(reference, dtype=np.float64)[:, :dims]
+    x = np.asarray(positions, dtype=np.float64)[:, :dims]
+    if mask is not None:
+        X, x = X[mask], x[mask]
+    design = np.concatenate([X, np.ones((len(X), 1))], axis=1)
+    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    return coef[:dims].T, coef[dims]
+
+
+def biot_strain(gradient) -> np.ndarray:
+    """Small-rotation-free strain ``U - 1`` of a deformation gradient ``F = R U``
+    (polar decomposition): a rigid rotation of the measured region does not enter."""
+    f = np.asarray(gradient, dtype=np.float64)
+    values, vectors = np.linalg.eigh(f.T @ f)
+    return vectors @ np.diag(np.sqrt(values)) @ vectors.T - np.eye(len(f))
+
+
+def fit_line(x, y):
+    """Least-squares ``y = a + b x``: ``(slope, intercept, slope_stderr)``."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    design = np.stack([np.ones_like(x), x], axis=1)
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    resid = y - design @ coef
+    dof = max(len(x) - 2, 1)
+    cov = np.linalg.inv(design.T @ design) * float(resid @ resid) / dof
+    return float(coef[1]), float(coef[0]), float(np.sqrt(cov[1, 1]))
+
+
+def fit_proportional(x, y):
+    """Least-squares ``y = b x`` through the origin: ``(slope, slope_stderr)``.
+
+    The standard error is that of the slope from the scatter of the residuals
+    (``sqrt(sum r^2 / (k - 1) / sum x^2)``), 0 for a single point.
+    """
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    slope = float(x @ y / (x @ x))
+    if len(x) < 2:
+        return slope, 0.0
+    resid = y - slope * x
+    return slope, float(np.sqrt(resid @ resid / (len(x) - 1) / (x @ x)))
+
+
+def sheet_strains(mesh: Mesh, positions, *, bulk_margin: float = 0.2) -> dict:
+    """Strain of a stretched or sheared sheet, measured two ways (SI S3.1).
+
+    * ``"bulk"``: the Biot strain ``U - 1`` of the affine map fitted to the vertices
+      farther than ``bulk_margin`` x the side length from every side (the interior,
+      away from boundary effects); a rigid rotation drops out.
+    * ``"boundary"``: from the mean positions of the sides, ``eps_xx = <x>_right -
+      <x>_left`` over the reference distance (and ``eps_yy`` from top/bottom); the
+      engineering strain of the whole sheet.
+
+    With the consistent edge loads of :func:`edge_traction_forces` the CST sheet is in
+    a uniform state and the two agree; with loads concentrated differently they
+    differ, and the bulk value is the material's response to the mean stress.
+
+    Args:
+      mesh: a :func:`~dpdjax.mesh.sheet` mesh (groups left/right/bottom/top) at the
+        reference positions.
+      positions: ``[n, 3]`` deformed positions.
+
+    Returns:
+      ``{"bulk": [2, 2] strain, "boundary": (eps_xx, eps_yy), "rotation": angle}``.
+    """
+    X = mesh.vertices
+    x = np.asarray(positions, dtype=np.float64)
+    lo, hi = X[:, :2].min(axis=0), X[:, :2].max(axis=0)
+    size = hi - lo
+    bulk = np.all((X[:, :2] > lo + bulk_margin * size) & (X[:, :2] < hi - bulk_margin * size),
+                  axis=1)
+    grad, _ = affine_fit(X, x, bulk)
+    g = mesh.groups
+
+    def span(axis, a, b):
+        return (x[g[b], axis].mean() - x[g[a], axis].mean()) / (
+            X[g[b], axis].mean() - X[g[a], axis].mean()) - 1.0
+
+    rotation = float(np.arctan2(grad[1, 0] - grad[0, 1], grad[0, 0] + grad[1, 1]))
+    return {"bulk": biot_strain(grad), "boundary": (span(0, "left", "right"),
+                                                   span(1, "bottom", "top")),
+            "rotation": rotation, "bulk_vertices": int(bulk.sum())}

@@ -1,0 +1,149 @@
+"""Quasi-static solver (dpdjax.quasistatic) and the fast variants of the S3 experiments.
+
+Tolerances say why they are what they are. Problems are built once per module where
+possible: each new Problem costs ~8 s of jit compilation on CPU.
+"""
+
+import importlib.util
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax import quasistatic as qs
+from dpdjax.membrane import MembraneModel, MembraneParams
+from dpdjax.mesh import gas_vesicle, icosphere, sheet
+
+EXPERIMENTS = pathlib.Path(__file__).resolve().parents[1] / "experiments"
+
+
+def _experiment(name):
+    spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+EMB = MembraneParams(area_modulus=4.42e5, shear_modulus=1.47e5, bending=204.3)
+
+
+@pytest.fixture(scope="module")
+def sphere_problem():
+    mesh = icosphere(4.0, 2)
+    return mesh, qs.make_problem(mesh, EMB)
+
+
+def test_sparse_hessian_matches_dense_with_tip_axis():
+    """Coloured sparse Hessian == jax.hessian, including the dense rows of the cone
+    tips (the orthotropic axis follows them, S55). 1e-12 relative: both are exact
+    derivatives; only summation order differs."""
+    mesh = gas_vesicle(edge_length=1.2)
+    params = MembraneParams(area_modulus=3.11e4, shear_modulus=1.67e4,
+                            longitudinal_shear=1.67e4, anisotropic_stiffness=1.43e5,
+                            bending=16.14)
+    problem = qs.make_problem(mesh, params, model=MembraneModel(elasticity="orthotropic"))
+    assert list(problem.pattern.dense) == sorted(mesh.groups["tips"])
+    rng = np.random.default_rng(0)
+    x = mesh.vertices + 0.03 * rng.standard_normal(mesh.vertices.shape)
+    load = qs.make_load(problem, pressure=20.0)
+    free = problem.free_values(x)
+    sparse = problem.hessian(free, params, load).toarray()
+    dense = np.asarray(jax.hessian(problem.potential)(jnp.asarray(free),
+                                                     jax.tree.map(jnp.asarray, params), load))
+    assert np.max(np.abs(sparse - dense)) < 1e-12 * np.max(np.abs(dense))
+
+
+def test_pins_remove_exactly_the_rigid_modes(sphere_problem):
+    """Six pins; the pinned Hessian at rest is positive definite (no zero mode left)."""
+    mesh, problem = sphere_problem
+    assert len(problem.pin_index) == 6
+    load = qs.make_load(problem)
+    h = problem.hessian(problem.free_values(mesh.vertices), EMB, load)
+    values, _ = qs.lowest_eigenpairs(h, 1)
+    assert values[0] > 0
+
+
+def test_pressure_solution_converges_with_zero_pin_reaction(sphere_problem):
+    """A pressure load is self-equilibrated, so the pins carry no reaction (to 1e-6 of
+    the load; the residual is below 1e-7 of it: rtol 1e-9 plus the round-off floor),
+    and the result reports convergence."""
+    mesh, problem = sphere_problem
+    eq = qs.solve(problem, EMB, qs.make_load(problem, pressure=500.0))
+    assert eq.converged and eq.residual <= eq.tolerance
+    assert eq.residual < 1e-7 * eq.load_scale
+    assert eq.pin_reaction < 1e-6 * eq.load_scale
+    assert eq.volume < mesh.signed_volume()            # positive dp compresses
+    assert "converged" in eq.message
+
+
+def test_trust_krylov_agrees_with_newton(sphere_problem):
+    """scipy trust-krylov with Hessian-vector products reaches the same state. Its
+    trust-region test needs decreases of Pi, which round-off limits (Pi carries
+    ~eps K_a A ~ 1e-8 of noise), so it is asked for rtol 1e-5; volumes then agree to
+    1e-7 (volume change ~ force residual / stiffness)."""
+    mesh, problem = sphere_problem
+    load = qs.make_load(problem, pressure=500.0)
+    a = qs.solve(problem, EMB, load)
+    b = qs.solve(problem, EMB, load, method="trust-krylov", rtol=1e-5, max_iter=200)
+    assert b.converged
+    assert abs(a.volume / b.volume - 1) < 1e-7
+
+
+def test_non_convergence_is_reported(sphere_problem):
+    """One iteration cannot reach 1e-9: raises by default, flags it when asked."""
+    mesh, problem = sphere_problem
+    load = qs.make_load(problem, pressure=500.0)
+    with pytest.raises(qs.NotConvergedError, match="not converged"):
+        qs.solve(problem, EMB, load, max_iter=1)
+    eq = qs.solve(problem, EMB, load, max_iter=1, on_failure="return")
+    assert not eq.converged and eq.residual > eq.tolerance and "not converged" in eq.message
+    with pytest.warns(RuntimeWarning, match="not converged"):
+        qs.solve(problem, EMB, load, method="l-bfgs-b", max_iter=3, on_failure="warn")
+
+
+def test_unbalanced_load_is_flagged(sphere_problem):
+    """A net force on a free shell cannot be in equilibrium: the pins carry it and the
+    solver says so instead of returning a 'converged' state."""
+    mesh, problem = sphere_problem
+    forces = qs.group_forces(mesh, {"north": (0.0, 0.0, 100.0)})
+    eq = qs.solve(problem, EMB, qs.make_load(problem, forces=forces), on_failure="return")
+    assert not eq.converged and "not balanced" in eq.message
+
+
+def test_prescribed_displacements_are_exact():
+    """Prescribed DOFs are eliminated, so they hold to the last bit."""
+    mesh = sheet(4.0, 2.0, 0.5)
+    params = MembraneParams(area_modulus=10.0, shear_modulus=5.0)
+    problem = qs.make_problem(mesh, params, model=MembraneModel(bending=False),
+                              fixed={"all": "z", "left": "xy", "right": "xy"})
+    disp = np.zeros_like(mesh.vertices)
+    disp[mesh.groups["right"], 0] = 0.04
+    eq = qs.solve(problem, params, qs.make_load(problem, displacements=disp))
+    held = problem.prescribed
+    assert np.array_equal(eq.positions[held], (mesh.vertices + disp)[held])
+    # the supports pull the sheet apart with equal and opposite forces (1e-9: tolerance)
+    left, right = (eq.reactions[mesh.groups[s], 0].sum() for s in ("left", "right"))
+    assert right > 0 and abs(left + right) < 1e-9 * right
+
+
+def test_fit_helpers():
+    x = np.array([1.0, 2.0, 3.0, 4.0])
+    slope, err = qs.fit_proportional(x, 2.0 * x)
+    assert slope == pytest.approx(2.0) and err < 1e-12
+    slope, intercept, err = qs.fit_line(x, 3.0 * x + 1.0)
+    assert (slope, intercept) == (pytest.approx(3.0), pytest.approx(1.0))
+
+
+def test_sheet_moduli_within_two_percent():
+    """SI S3.1 (fast variant): E_l, E_t, nu_lt, nu_tl, G within 2 % of the input at
+    strains 0.1 % and 1 % (the SI's claim). The model's own nonlinearity is O(strain):
+    ~1 % at 1 % strain, so 2 % is the real bar, not a loose one. At 0.1 % strain the
+    error is O(1e-3): checked at 0.5 %."""
+    res = _experiment("sheet_stretch").run(quick=True, out_dir=None)
+    for key in ("E_l", "E_t", "nu_lt", "nu_tl", "G"):
+        assert res["measured"][key]["max_rel_error"] < 0.02, key
+        assert res["measured"][key]["small_strain_rel_error"] < 0.005, key
+    # consistent edge loads: bulk and boundary strain agree (patch test) to 1e-3
+    assert res["bulk_vs_boundary_max_difference"] < 1e-3
