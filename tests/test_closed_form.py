@@ -7,6 +7,7 @@ theta and the axis components all differ from their reference values. Parameters
 nonzero a3, a4, b1, b2, mu_L != mu and c != 0.
 """
 
+import dataclasses
 import functools
 
 import jax
@@ -85,52 +86,43 @@ CASES = [(k, t) for k in ("emb", "gv", "sheet")
          if not (k == "sheet" and t == "volume_penalty")]
 
 
-# ----------------------------------------------------------------- autodiff vs closed
+# ------------------------------------------------- closed form vs autodiff vs FD
+FD_TERMS = ("lim", "anisotropic", "kantor")
+
+
 @pytest.mark.parametrize("kind,term", CASES)
-def test_term_matches_autodiff(kind, term):
+def test_term_matches_autodiff_and_finite_differences(kind, term):
     _, ref, x = _case(kind)
     closed_fn, energy = _term(term, x, ref)
-    closed = jax.jit(closed_fn)(x, ref, PARAMS)
+    closed = closed_fn(x, ref, PARAMS)
     if term == "anisotropic":   # the library's own held-axis path, not our frozen energy
         auto = -jax.grad(mb.anisotropic_energy)(x, ref, PARAMS, hold_axis=True)
     else:
         auto = -jax.grad(energy)(x, ref, PARAMS)
     assert float(jnp.linalg.norm(auto)) > 0.0
     assert _relative(closed, auto) < AGREEMENT
-
-
-@pytest.mark.parametrize("kind", ["emb", "gv", "sheet"])
-def test_total_matches_membrane_forces(kind):
-    mesh, ref, x = _case(kind)
-    model = mb.MembraneModel(elasticity="orthotropic", bending=True, hold_axis=True,
-                             area_penalty=True, volume_penalty=mesh.closed)
-    auto = mb.membrane_forces(x, ref, PARAMS, model)
-    assert _relative(cf.closed_form_forces(x, ref, PARAMS, model), auto) < AGREEMENT
-    lim_model = mb.MembraneModel(elasticity="lim", bending=False)
-    assert _relative(cf.closed_form_forces(x, ref, PARAMS, lim_model),
-                     mb.membrane_forces(x, ref, PARAMS, lim_model)) < AGREEMENT
-
-
-# ------------------------------------------------------------- finite differences
-@pytest.mark.parametrize("kind,term", [c for c in CASES if c[1] in
-                                       ("lim", "anisotropic", "kantor")])
-def test_term_matches_finite_differences(kind, term):
-    _, ref, x = _case(kind)
-    closed_fn, energy = _term(term, x, ref)
+    if term not in FD_TERMS:
+        return
     energy = jax.jit(energy)
-    closed = np.asarray(closed_fn(x, ref, PARAMS))
-    auto = np.asarray(-jax.grad(energy)(x, ref, PARAMS))
-    rng = np.random.default_rng(11)
-    flat = rng.choice(x.size, size=6, replace=False)
+    flat = np.random.default_rng(11).choice(x.size, size=6, replace=False)
     fd = []
     for k in flat:
         step = jnp.zeros(x.size).at[k].set(FD_STEP).reshape(x.shape)
         fd.append(-(energy(x + step, ref, PARAMS) - energy(x - step, ref, PARAMS))
                   / (2.0 * FD_STEP))
     fd = np.asarray(fd)
-    scale = np.abs(closed).max()
-    assert np.abs(closed.reshape(-1)[flat] - fd).max() < FD_TOLERANCE * scale
-    assert np.abs(auto.reshape(-1)[flat] - fd).max() < FD_TOLERANCE * scale
+    scale = float(jnp.abs(closed).max())
+    for force in (closed, auto):
+        assert np.abs(np.asarray(force).reshape(-1)[flat] - fd).max() < FD_TOLERANCE * scale
+
+
+@pytest.mark.parametrize("kind", ["gv", "sheet"])   # every term is checked per mesh above
+def test_total_matches_membrane_forces(kind):
+    mesh, ref, x = _case(kind)
+    model = mb.MembraneModel(elasticity="orthotropic", bending=True, hold_axis=True,
+                             area_penalty=True, volume_penalty=mesh.closed)
+    auto = mb.membrane_forces(x, ref, PARAMS, model)
+    assert _relative(cf.closed_form_forces(x, ref, PARAMS, model), auto) < AGREEMENT
 
 
 # --------------------------------------------------------------- SI as printed
@@ -146,19 +138,30 @@ def _abc(x1, x2, x3, ref):
     return a, b, c
 
 
-def _fd_x2(fn, x1, x2, x3, h=FD_STEP):
-    """Central-difference gradient of per-triangle scalars w.r.t. x2, ``[t, 3]``."""
+def _fd(fn, vertices, k, h=FD_STEP):
+    """Central-difference gradient of per-element scalars ``fn(*vertices)`` w.r.t.
+    vertex ``k`` of every element (each element moved independently), ``[e, 3]``."""
     cols = []
     for d in range(3):
         e = jnp.zeros(3).at[d].set(h)
-        cols.append((fn(x1, x2 + e, x3) - fn(x1, x2 - e, x3)) / (2.0 * h))
+        plus = [v + e if i == k else v for i, v in enumerate(vertices)]
+        minus = [v - e if i == k else v for i, v in enumerate(vertices)]
+        cols.append((fn(*plus) - fn(*minus)) / (2.0 * h))
     return jnp.stack(cols, axis=-1)
 
 
 def test_printed_si_derivatives_are_wrong():
     """Evidence for the corrections listed in closed_form's docstring (S45, S48, S63,
     beta_b): the printed formula misses the FD derivative by O(1), the corrected one
-    matches it to the FD error."""
+    matches it to the FD error.
+
+    Measured (max over the 320 triangles / 480 pairs of the deformed EMB of the
+    per-element relative error): S45 printed 1.4, corrected 7e-11; S48 printed 1.4e2,
+    corrected 7e-10; S61 with the printed beta_b 1.5 (and exactly -sin(theta) times the
+    FD force, to 7e-8); S63 printed (beta_b corrected) 2.7; corrected S60-S63 <= 7e-8;
+    S40, S44, S46, S47, S49 as printed <= 2e-9. Per-element FD errors are larger than
+    the global ones of FD_TOLERANCE because some per-element derivatives are small.
+    """
     _, ref, x = _case("emb")
     tri = ref.triangles
     x1, x2, x3 = (x[tri[:, k]] for k in range(3))
@@ -174,16 +177,25 @@ def test_printed_si_derivatives_are_wrong():
     def rel(f, g):
         return float(jnp.max(jnp.linalg.norm(f - g, axis=-1) / jnp.linalg.norm(g, axis=-1)))
 
-    fd_b = _fd_x2(lambda p, q, r: _abc(p, q, r, ref)[1], x1, x2, x3)
+    verts = (x1, x2, x3)
+    fd_b = _fd(lambda p, q, r: _abc(p, q, r, ref)[1], verts, 1)
     printed_s45 = (xi13 / (l * l0p) - dot / (l**3 * l0p) * xi13 - cos0 / (l * l0) * xi13) / sin0
     assert rel(db[:, 1], fd_b) < 1e-8
     assert rel(printed_s45, fd_b) > 0.1
 
-    fd_c = _fd_x2(lambda p, q, r: _abc(p, q, r, ref)[2], x1, x2, x3)
+    fd_c = _fd(lambda p, q, r: _abc(p, q, r, ref)[2], verts, 1)
     printed_s48 = jnp.cross(normal, xi13) / (2 * area * l * l0p * sin0) \
         - 2 * area / (l**3 * l0p * sin0) * xi12
     assert rel(dc[:, 1], fd_c) < 1e-8
     assert rel(printed_s48, fd_c) > 0.1
+
+    # the printed S40, S44, S47 (x1) and S46, S49 (x3) are right
+    area_fn = lambda p, q, r: 0.5 * jnp.linalg.norm(jnp.cross(q - p, r - p), axis=-1)
+    printed_s40 = -jnp.cross(normal, x2 - x3) / (4 * area)
+    assert rel(printed_s40, _fd(area_fn, verts, 0)) < 1e-8
+    for k in (0, 2):
+        assert rel(db[:, k], _fd(lambda p, q, r: _abc(p, q, r, ref)[1], verts, k)) < 1e-8
+        assert rel(dc[:, k], _fd(lambda p, q, r: _abc(p, q, r, ref)[2], verts, k)) < 1e-8
 
     # Kantor, per pair: printed beta_b and printed S63 against the true (autodiff) force.
     dih = ref.dihedrals
@@ -202,18 +214,23 @@ def test_printed_si_derivatives_are_wrong():
     f2_printed = b11 * jnp.cross(xi, y3 - y1) + b12 * jnp.cross(zeta, y3 - y1)       # S61
     f4_printed = b11 * jnp.cross(xi, y1 - y3) + b12 * jnp.cross(zeta, y1 - y3)       # S63
 
-    def pair_energy(z1, z2, z3, z4):
+    def pair_energies(z1, z2, z3, z4):
         c, s = mb.dihedral_angles(jnp.concatenate([z1, z2, z3, z4]),
                                   jnp.arange(4 * len(dih)).reshape(4, -1).T)
-        return jnp.sum(kappa * (1 - c * c0 - s * s0))
+        return kappa * (1 - c * c0 - s * s0)
 
-    true = -jnp.stack(jax.grad(pair_energy, argnums=(0, 1, 2, 3))(y1, y2, y3, y4), axis=1)
-    # printed = -sin(theta) x true force on x2 (beta_b sign and missing 1/sin theta)
-    assert rel(f2_printed, -sin_t[:, None] * true[:, 1]) < 1e-9
-    assert rel(f2_printed, true[:, 1]) > 0.5
-    # S63 with the corrected beta_b still wrong: b11 xi x xi31 is not the x4 force
-    scale = (-1.0 / sin_t)[:, None]
-    assert rel(scale * f4_printed, true[:, 3]) > 0.1
+    fd = [-_fd(pair_energies, (y1, y2, y3, y4), k) for k in range(4)]
+    # printed = -sin(theta) x the FD force on x2 (beta_b: sign, and missing 1/sin theta)
+    assert rel(f2_printed, -sin_t[:, None] * fd[1]) < 1e-6
+    assert rel(f2_printed, fd[1]) > 0.5
+    # S63 even with beta_b corrected is wrong (b11 xi x xi31 cannot act on x4) ...
+    assert rel(f4_printed / -sin_t[:, None], fd[3]) > 0.1
+    # ... and the corrected S60-S63 match FD on every vertex of every pair
+    per_pair = cf.kantor_forces(jnp.concatenate([y1, y2, y3, y4]),
+                                dataclasses.replace(ref, dihedrals=jnp.arange(
+                                    4 * len(dih)).reshape(4, -1).T), PARAMS)
+    for k in range(4):
+        assert rel(per_pair[k * len(dih):(k + 1) * len(dih)], fd[k]) < 1e-6
     corrected = cf.kantor_forces(x, ref, PARAMS)
     assert _relative(corrected, -jax.grad(mb.kantor_energy)(x, ref, PARAMS)) < AGREEMENT
 
