@@ -242,6 +242,17 @@ def test_overflow_is_replayed_without_dropping_a_pair():
     _assert_states_equal(ref, out)
 
 
+def test_dense_search_gives_the_same_trajectory_as_ordered_sparse():
+    # The dense jax-md search compacted by dense_to_pairs must list the same pairs in the
+    # same canonical order: the runs agree bit for bit.
+    sim, x, v = _water_box(5.0, seed=13, chunk_steps=50)
+    dense = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=50,
+                          neighbor_settings=NeighborSettings(format="dense"))
+    a, _, _ = sim.run(*sim.init(x, v, seed=14), 100)
+    b, _, _ = dense.run(*dense.init(x, v, seed=14), 100)
+    _assert_states_equal(a, b)
+
+
 @pytest.fixture(scope="module")
 def equilibrium_run():
     """N = 648 water (a = 25, gamma = 4.5, rho = 3, k_BT = 1, dt = 0.01), sampled every 10

@@ -41,6 +41,8 @@ __all__ = [
     "reallocate",
     "update",
     "canonical_order",
+    "dense_to_pairs",
+    "PairList",
 ]
 
 # Skin r_s: the list holds pairs up to r_c + r_s. Measured at N = 24,000, rho = 3,
@@ -68,11 +70,16 @@ class NeighborSettings:
       skin: ``r_s``; 0 means "rebuild every step" with the bare cutoff.
       capacity_multiplier: slack over the measured occupancy at allocation.
       max_candidate_bytes: memory limit of the rebuild's candidate buffer.
+      format: the jax-md format the cell-list search runs in: ``"ordered_sparse"``
+        (jax-md prunes straight to the ``i < j`` pair list) or ``"dense"`` (jax-md
+        prunes per bead, ``[N, max_neighbors]``, and `dense_to_pairs` compacts that to
+        the same ordered pair list). The forces always see the ordered ``[2, P]`` list.
     """
 
     skin: float = DEFAULT_SKIN
     capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER
     max_candidate_bytes: int = MAX_CANDIDATE_BYTES
+    format: str = "ordered_sparse"
 
     def __post_init__(self):
         if not (np.isfinite(self.skin) and self.skin >= 0):
@@ -81,10 +88,18 @@ class NeighborSettings:
             raise ValueError(
                 f"capacity_multiplier: {self.capacity_multiplier}; allowed: >= 1"
             )
+        if self.format not in _FORMATS:
+            raise ValueError(f"format: {self.format!r}; allowed: {', '.join(_FORMATS)}")
+
+
+_FORMATS = {
+    "ordered_sparse": partition.NeighborListFormat.OrderedSparse,
+    "dense": partition.NeighborListFormat.Dense,
+}
 
 
 def neighbor_list_fns(box: np.ndarray, cutoff: float, settings: NeighborSettings):
-    """jax-md ``NeighborListFns`` (OrderedSparse, cell list, half-skin rebuild).
+    """jax-md ``NeighborListFns`` (cell list, half-skin rebuild, ``settings.format``).
 
     Args:
       box: ``[3]`` periodic box sides.
@@ -99,7 +114,7 @@ def neighbor_list_fns(box: np.ndarray, cutoff: float, settings: NeighborSettings
         r_cutoff=cutoff,
         dr_threshold=settings.skin,
         capacity_multiplier=settings.capacity_multiplier,
-        format=partition.NeighborListFormat.OrderedSparse,
+        format=_FORMATS[settings.format],
     )
 
 
@@ -160,27 +175,101 @@ def canonical_order(idx: jax.Array) -> jax.Array:
     return jnp.stack([first, second])
 
 
-def update(nbrs, positions: jax.Array):
-    """jax-md's in-step update (rebuild if a bead moved > skin / 2) in canonical order."""
-    new = nbrs.update(positions)
-    rebuilt = jnp.any(new.reference_position != nbrs.reference_position)
-    idx = jax.lax.cond(rebuilt, canonical_order, lambda i: i, new.idx)
-    return dataclasses.replace(new, idx=idx)
+@dataclasses.dataclass(frozen=True)
+class PairList:
+    """The ordered pair list the forces use, with the jax-md list it comes from.
+
+    Attributes:
+      idx: ``[2, P]`` int32 pairs ``i < j`` within ``r_c + skin`` at the reference
+        positions, in canonical order, padded with ``N``.
+      neighbors: the jax-md ``NeighborList`` (format of ``NeighborSettings.format``).
+      pair_overflow: ``[]`` bool, set when a dense list held more pairs than ``P``.
+    """
+
+    idx: jax.Array
+    neighbors: partition.NeighborList
+    pair_overflow: jax.Array
+
+    @property
+    def reference_position(self) -> jax.Array:
+        return self.neighbors.reference_position
+
+    @property
+    def did_buffer_overflow(self) -> jax.Array:
+        return self.neighbors.did_buffer_overflow | self.pair_overflow
+
+    @property
+    def cell_list_capacity(self):
+        return self.neighbors.cell_list_capacity
 
 
-def allocate(fns, positions: jax.Array, extra_capacity: int = 0):
-    """A new neighbor list built at ``positions``, in canonical order (host call)."""
-    nbrs = fns.allocate(positions, extra_capacity=extra_capacity)
-    return dataclasses.replace(nbrs, idx=canonical_order(nbrs.idx))
+jax.tree_util.register_dataclass(
+    PairList, data_fields=["idx", "neighbors", "pair_overflow"], meta_fields=[]
+)
 
 
-def reallocate(fns, nbrs, extra_capacity: int):
+def dense_to_pairs(dense: jax.Array, capacity: int) -> tuple[jax.Array, jax.Array]:
+    """``[2, capacity]`` canonical ``i < j`` pairs from a jax-md dense ``[N, M]`` list.
+
+    Returns:
+      ``(pairs, overflow)``; overflow is True if more than ``capacity`` pairs exist.
+    """
+    n = dense.shape[0]
+    row = jnp.broadcast_to(jnp.arange(n, dtype=dense.dtype)[:, None], dense.shape)
+    keep = (dense < n) & (dense > row)
+    first = jnp.where(keep, row, n).ravel()
+    second = jnp.where(keep, dense, n).ravel()
+    first, second = jax.lax.sort((first, second), num_keys=2)
+    pad = max(0, capacity - first.shape[0])
+    pairs = jnp.pad(jnp.stack([first, second]), ((0, 0), (0, pad)), constant_values=n)
+    return pairs[:, :capacity], jnp.sum(keep) > capacity
+
+
+def _pairs(neighbors, capacity: int | None):
+    if neighbors.format is partition.NeighborListFormat.Dense:
+        return dense_to_pairs(neighbors.idx, capacity)
+    return canonical_order(neighbors.idx), jnp.zeros((), bool)
+
+
+def update(pair_list: PairList, positions: jax.Array) -> PairList:
+    """jax-md's in-step update (rebuild if a bead moved > skin / 2), pairs re-derived
+    (canonical order) only on steps where jax-md actually rebuilt the list."""
+    new = pair_list.neighbors.update(positions)
+    rebuilt = jnp.any(new.reference_position != pair_list.reference_position)
+    capacity = pair_list.idx.shape[1]
+    idx, overflow = jax.lax.cond(rebuilt, lambda nb: _pairs(nb, capacity),
+                                 lambda nb: (pair_list.idx, jnp.zeros((), bool)), new)
+    return PairList(idx, new, pair_list.pair_overflow | overflow)
+
+
+def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
+             capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER) -> PairList:
+    """A new `PairList` built at ``positions`` (host call).
+
+    For the dense format the pair capacity is ``pairs x capacity_multiplier + N x
+    extra_capacity``, as jax-md sizes its own sparse lists.
+    """
+    neighbors = fns.allocate(positions, extra_capacity=extra_capacity)
+    capacity = None
+    if neighbors.format is partition.NeighborListFormat.Dense:
+        n = positions.shape[0]
+        row = np.arange(n)[:, None]
+        dense = np.asarray(neighbors.idx)
+        count = int(np.sum((dense < n) & (dense > row)))
+        capacity = int(count * capacity_multiplier) + n * extra_capacity
+    idx, overflow = _pairs(neighbors, capacity)
+    return PairList(idx, neighbors, overflow | neighbors.did_buffer_overflow.astype(bool))
+
+
+def reallocate(fns, pair_list: PairList, extra_capacity: int,
+               capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER) -> PairList:
     """The same list (same pairs, order and reference positions) in a larger buffer.
 
     Args:
-      fns: the ``NeighborListFns`` that built ``nbrs``.
-      nbrs: a neighbor list that did not overflow.
+      fns: the ``NeighborListFns`` that built ``pair_list``.
+      pair_list: a list that did not overflow.
       extra_capacity: extra cell slots per cell and ``N x extra_capacity`` extra pair
-        slots over jax-md's estimate at the reference positions.
+        slots over the estimate at the reference positions.
+      capacity_multiplier: as in `NeighborSettings`.
     """
-    return allocate(fns, nbrs.reference_position, extra_capacity)
+    return allocate(fns, pair_list.reference_position, extra_capacity, capacity_multiplier)

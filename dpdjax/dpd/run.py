@@ -232,7 +232,8 @@ class DPDSimulation:
         """A neighbor list at ``positions`` (after the capacity check)."""
         _neighbors.check_capacity(positions, self.box, self.params.cutoff, self.settings,
                                   self.stats.extra_capacity)
-        return _neighbors.allocate(self.neighbor_fns, positions, self.stats.extra_capacity)
+        return _neighbors.allocate(self.neighbor_fns, positions, self.stats.extra_capacity,
+                                   self.settings.capacity_multiplier)
 
     def reallocate(self, nbrs, extra_capacity: int | None = None) -> Any:
         """The same list in a larger buffer (counted in ``stats.reallocations``)."""
@@ -241,7 +242,8 @@ class DPDSimulation:
         _neighbors.check_capacity(nbrs.reference_position, self.box, self.params.cutoff,
                                   self.settings, self.stats.extra_capacity)
         self.stats.reallocations += 1
-        return _neighbors.reallocate(self.neighbor_fns, nbrs, self.stats.extra_capacity)
+        return _neighbors.reallocate(self.neighbor_fns, nbrs, self.stats.extra_capacity,
+                                     self.settings.capacity_multiplier)
 
     def init(self, positions, velocities, seed: int = 0, step: int = 0):
         """``(MDState, neighbor list)`` at the given positions (wrapped into the box)."""
