@@ -64,6 +64,8 @@ __all__ = [
     "spanning_tree",
     "unwrap_shell",
     "LATTICE_OVERFILL",
+    "MIN_CROSSING_BARRIER",
+    "crossing_barrier",
     "WATER_MASS_DENSITY",
 ]
 
@@ -71,6 +73,13 @@ __all__ = [
 # lattice does not leave a commensurability gap at the box edge; 15 % keeps the start
 # close to a lattice (few close pairs).
 LATTICE_OVERFILL = 1.15
+# Smallest allowed repulsion barrier (k_BT) that a fluid bead meets when it crosses the
+# shell through the centroid of a triangle (the weakest point of the vertex "wall"): the
+# three corners' a (1 - d)^2 / 2, lower bound of the true barrier. Measured at a = 100:
+# the level-2 EMB mesh (edge 1.6 r_c, barrier 9.3 k_BT) leaked 2 gas beads within 200
+# steps; level 3 (58 k_BT) and level 4 (98 k_BT), GV edge 0.8 (36 k_BT) and 0.275 (101
+# k_BT) showed none in any run made (see experiments/emb_impermeability.py).
+MIN_CROSSING_BARRIER = 20.0
 # Water mass density in model units (Table S1: unit mass per bead at number density 3).
 WATER_MASS_DENSITY = 3.0
 
@@ -229,6 +238,31 @@ def make_shell_mesh(config: Config) -> meshlib.Mesh:
     return surface
 
 
+def crossing_barrier(surface: meshlib.Mesh, repulsion: float, cutoff: float = 1.0) -> float:
+    """Lowest repulsion energy (k_BT) of a bead at a triangle's centroid, from its corners.
+
+    ``min over triangles of sum_corners a (1 - d/r_c)^2 / 2`` (the DPD conservative
+    potential of Eq. 1 with S79); vertices beyond the corners only add to it.
+    """
+    corners = surface.vertices[surface.triangles]
+    d = np.linalg.norm(corners - corners.mean(1, keepdims=True), axis=-1) / cutoff
+    energy = 0.5 * repulsion * np.where(d < 1.0, (1.0 - d) ** 2, 0.0)
+    return float(energy.sum(1).min())
+
+
+def _check_impermeable(config: Config, surface: meshlib.Mesh) -> None:
+    a = min(config.conservative[("shell", "water")], config.conservative[("gas", "shell")])
+    barrier = crossing_barrier(surface, a)
+    if barrier < MIN_CROSSING_BARRIER:
+        edge = np.linalg.norm(surface.vertices[surface.edges[:, 1]]
+                              - surface.vertices[surface.edges[:, 0]], axis=1).max()
+        raise ConfigError(
+            f"shell: mesh too coarse to keep the fluids apart: a bead crossing a triangle "
+            f"meets {barrier:.3g} k_BT (longest edge {edge:.3g} r_c, a_ws/a_gs = {a:g}); "
+            f"allowed: a barrier >= {MIN_CROSSING_BARRIER:g} k_BT (a finer mesh: shell.level"
+            f" / shell.edge_length, or larger dpd.conservative.water_shell and gas_shell)")
+
+
 def _shell_model(config: Config, surface: meshlib.Mesh) -> ShellModel:
     kind, s = config.system["shell"], config.shell
     orthotropic = kind == "gv"
@@ -320,6 +354,7 @@ def build_system(config: Config) -> tuple[System, np.ndarray, np.ndarray]:
     shell = None
     if kind != "none":
         surface = make_shell_mesh(config)
+        _check_impermeable(config, surface)
         shell = _shell_model(config, surface)
         vertices = np.mod(surface.vertices + shell.centre, box)
     else:

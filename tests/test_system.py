@@ -1,6 +1,6 @@
 """System builder, config validation and short coupled runs (dpdjax.config, .system, .runner).
 
-The coupled runs are small (EMB of Table S3 on a level-2 icosphere in an 11^3 box; GV
+The coupled runs are small (EMB of Table S3 on a level-3 icosphere in an 11^3 box; GV
 of Table S3 with a coarse 0.8 r_c mesh in a 7 x 7 x 17 box) and short (200 steps at the
 Table S2 dt = 1e-4): long enough to catch a wrong force (the Table S3 shell is so stiff
 that any error blows up within tens of steps), short enough for CI.
@@ -19,7 +19,7 @@ EMB = """
 shell = "emb"
 box = [11.0, 11.0, 11.0]
 [shell]
-level = 2
+level = 3
 [run]
 steps = 200
 dt = 1e-4
@@ -46,9 +46,9 @@ def test_builder_counts_masses_and_placement():
     system, x, v = build_system(cfg)
     counts = system.counts()
     shell = system.shell
-    assert counts["shell"] == shell.n_vertices == 162
+    assert counts["shell"] == shell.n_vertices == 642
     # vertex mass rho_s h A / N_v with Table S3's rho_s = 3.31, h = 0.06
-    assert shell.vertex_mass == pytest.approx(3.31 * 0.06 * shell.mesh.area() / 162, rel=1e-3)
+    assert shell.vertex_mass == pytest.approx(3.31 * 0.06 * shell.mesh.area() / 642, rel=1e-3)
     gas_mass = float(system.params.mass[system.species_id("gas")])
     assert gas_mass * 3.0 == pytest.approx(3.89e-3, rel=1e-3)  # Table S3 (3 digits)
     assert float(system.params.mass[system.species_id("water")]) == 1.0
@@ -88,20 +88,21 @@ def test_unwrap_gv_across_the_box_edge():
 
 @pytest.mark.parametrize("text, field", [
     (EMB + "\n[fluid]\nwater_density = -3.0\n", "fluid.water_density"),
-    (EMB.replace("level = 2", "level = 2\ncolour = 'red'"), "shell.colour: unknown key"),
+    (EMB.replace("level = 3", "level = 3\ncolour = 'red'"), "shell.colour: unknown key"),
     (EMB.replace("dt = 1e-4", ""), "run.dt: missing"),
     (EMB.replace("steps = 200", "steps = 'many'"), "run.steps"),
-    (EMB.replace("level = 2", "level = 2\nshear_modulus = -1.0"), "unstable"),
+    (EMB.replace("level = 3", "level = 3\nshear_modulus = -1.0"), "unstable"),
     (EMB.replace("box = [11.0, 11.0, 11.0]", "box = [9.0, 11.0, 11.0]"), "system.box"),
     (GV.replace("box = [7.0, 7.0, 17.0]", "box = [7.0, 7.0, 12.0]"), "system.box: side z"),
     (EMB.replace('shell = "emb"', 'shell = "rbc"'), "system.shell"),
     (EMB + "\n[dpd.conservative]\nwater_oil = 3.0\n", "dpd.conservative.water_oil"),
     (EMB + "\n[[load]]\ntype = 'pressure'\nschedule = 'ramp'\n", "load[0].a_end"),
     (EMB + "\n[bogus]\nx = 1\n", "unknown section [bogus]"),
+    (EMB.replace("level = 3", "level = 2"), "shell: mesh too coarse"),
 ])
 def test_config_errors_name_the_field(text, field):
     with pytest.raises(ConfigError) as err:
-        parse_config(text)
+        build_system(parse_config(text))
     message = str(err.value)
     assert field in message and "allowed" in message and "\n" not in message
 
@@ -110,7 +111,7 @@ def test_open_mesh_is_refused(tmp_path):
     sheet = meshlib.sheet(4.0, 4.0, 0.5)
     path = tmp_path / "sheet.off"
     meshlib.write_off(path, sheet)
-    text = EMB.replace("level = 2", f"mesh_file = '{path}'")
+    text = EMB.replace("level = 3", f"mesh_file = '{path}'")
     with pytest.raises(ConfigError, match="open mesh"):
         parse_config(text)
 

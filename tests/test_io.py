@@ -1,0 +1,129 @@
+"""Output, checkpoints, exact restart, blow-up reports and the run/info commands."""
+
+import dataclasses
+
+import h5py
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax import io
+from dpdjax.config import parse_config
+from dpdjax.system import build_system
+
+CONFIG = """
+[system]
+shell = "emb"
+box = [11.0, 11.0, 11.0]
+seed = 3
+[shell]
+level = 3
+[run]
+steps = 200
+dt = 1e-4
+chunk_steps = 50
+sample_every = 25
+frame_every = 50
+checkpoint_every = 50
+leak_every = 50
+[[load]]
+type = "pressure"
+schedule = "ramp"
+a_start = 25.0
+a_end = 35.0
+t_start = 0.0
+t_end = 0.02
+"""
+
+
+@pytest.fixture(scope="module")
+def coupled():
+    from dpdjax.runner import CoupledRun
+
+    system, x, v = build_system(parse_config(CONFIG))
+    run = CoupledRun(system)
+    return run, run.start(x, v)
+
+
+def test_restart_is_bit_identical(coupled, tmp_path):
+    """float64: 100 steps in one go == 50 steps, checkpoint, restore, 50 steps.
+
+    The pressure ramp changes a_ww at every chunk, so the restart must also replay the
+    protocol from the step alone.
+    """
+    run, (state0, nbrs0) = coupled
+    straight = run.advance(state0, nbrs0, 100)
+    first = run.advance(state0, nbrs0, 50)
+    path = io.write_checkpoint(tmp_path / "c.ckpt.h5", run, first.state, first.nbrs)
+    state, nbrs = run.restore(io.read_checkpoint(path))
+    resumed = run.advance(state, nbrs, 50)
+    assert straight.state.positions.dtype == jnp.float64
+    for field in ("positions", "velocities", "forces", "displacement"):
+        a = np.asarray(getattr(straight.state, field))
+        b = np.asarray(getattr(resumed.state, field))
+        assert np.array_equal(a, b), field
+    assert int(resumed.state.step) == 100
+
+
+def test_trajectory_file_and_xdmf(coupled, tmp_path):
+    run, (state, nbrs) = coupled
+    out = tmp_path / "t.h5"
+    with io.TrajectoryWriter(out, run) as writer:
+        writer.write_frame(run, state)
+        result = run.advance(state, nbrs, 100, writer=writer)
+    assert result.reason == "done"
+    data = io.read_trajectory(out)
+    n, nv = run.system.n_beads, run.system.n_vertices
+    assert data["frames/positions"].shape == (3, n, 3)
+    assert data["frames/shell_positions"].shape == (3, nv, 3)
+    assert data["mesh/triangles"].shape == (run.system.shell.mesh.n_triangles, 3)
+    assert np.array_equal(data["particles/species"], run.system.species)
+    assert len(data["observables/volume"]) == 4          # every 25 steps
+    assert data["observables/a_ww"][-1] == pytest.approx(27.5)   # set at the chunk start t = 0.005
+    assert list(data["leaks/gas_outside"]) == [0, 0]
+    assert "shell = \"emb\"" in data["attrs"]["config"]
+    xdmf = io.write_xdmf(out)
+    text = xdmf.read_text()
+    assert text.count('TopologyType="Triangle"') == 3 and "t.h5:/frames/positions" in text
+    assert "3 samples" not in io.summarize(out) and "frames" in io.summarize(out)
+    with pytest.raises(io.OutputError, match="--force"):
+        io.TrajectoryWriter(out, run)
+
+
+def test_blowup_names_beads_and_step(coupled):
+    run, (state, nbrs) = coupled
+    velocities = state.velocities.at[500].set(jnp.array([3.0e4, 0.0, 0.0]))
+    kicked = dataclasses.replace(state, velocities=velocities)
+    result = run.advance(kicked, nbrs, 50)
+    assert result.reason == "blowup"
+    assert "step 1" in result.message and "500 (" in result.message
+    assert int(result.state.step) == int(state.step)      # the last good state
+
+
+def test_checkpoint_refuses_bad_state(coupled, tmp_path):
+    run, (state, nbrs) = coupled
+    bad = dataclasses.replace(state, positions=state.positions.at[0, 0].set(jnp.nan))
+    with pytest.raises(ValueError, match="non-finite"):
+        io.write_checkpoint(tmp_path / "x.h5", run, bad, nbrs)
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_cli_errors_write_nothing(tmp_path, capsys):
+    from dpdjax.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CONFIG.replace("level = 3", "level = 3\nradius = -4.0"))
+    out = tmp_path / "never.h5"
+    assert main(["run", str(bad), "--out", str(out)]) == 2
+    assert "shell.radius" in capsys.readouterr().err
+    assert not out.exists()
+    good = tmp_path / "good.toml"
+    good.write_text(CONFIG)
+    out.write_bytes(b"precious")
+    assert main(["run", str(good), "--out", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert out.read_bytes() == b"precious"
+    assert main(["info", str(tmp_path / "missing.h5")]) == 2
+    with h5py.File(tmp_path / "other.h5", "w"):
+        pass
+    assert main(["info", str(tmp_path / "other.h5")]) == 2
