@@ -202,8 +202,8 @@ def _anisotropic_partials(a, b, c, m_x, m_y, ref: Reference, params: MembranePar
     mxx, mxy, myy = m_x * m_x, m_x * m_y, m_y * m_y
     b2c2 = b * b + c * c
     # S53 with d/dx -> d/da, d/db, d/dc
-    di3_da = mxx * (4.0 * a**3 + 2.0 * a * b * b) + 2.0 * mxy * (3.0 * a * a * b + b**3 + b * c * c) \
-        + 2.0 * myy * a * b * b
+    di3_da = mxx * (4.0 * a**3 + 2.0 * a * b * b) \
+        + 2.0 * mxy * (3.0 * a * a * b + b**3 + b * c * c) + 2.0 * myy * a * b * b
     di3_db = mxx * 2.0 * a * a * b + 2.0 * mxy * (a**3 + 3.0 * a * b * b + a * c * c) \
         + myy * (2.0 * a * a * b + 4.0 * b2c2 * b)
     di3_dc = 4.0 * mxy * a * b * c + 4.0 * myy * b2c2 * c
