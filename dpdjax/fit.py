@@ -37,7 +37,7 @@ import numpy as np
 import scipy.optimize
 import scipy.sparse.linalg
 
-__all__ = ["equilibrium_gradient", "checkpointed_rollout", "FitResult", "minimize",
+__all__ = ["equilibrium_gradient", "make_equilibrium_gradient", "checkpointed_rollout", "FitResult", "minimize",
            "DENSE_HESSIAN_LIMIT", "ADJOINT_RTOL"]
 
 DENSE_HESSIAN_LIMIT = 3000
@@ -50,45 +50,72 @@ ADJOINT_RTOL = 1e-10
 differences that the tests ask of the gradient."""
 
 
-def equilibrium_gradient(energy_fn: Callable, loss_fn: Callable, x_star, theta):
+def equilibrium_gradient(energy_fn: Callable, loss_fn: Callable, x_star, theta, *,
+                         hessian_solve: Callable | None = None):
     """Loss and its total gradient at an equilibrium, by the adjoint of dE/dx = 0.
+
+    One-off form of :func:`make_equilibrium_gradient` (which see); build that once
+    and call it repeatedly when the same experiment is evaluated many times, so its
+    pieces are compiled once.
+    """
+    return make_equilibrium_gradient(energy_fn, loss_fn)(x_star, theta,
+                                                         hessian_solve=hessian_solve)
+
+
+def make_equilibrium_gradient(energy_fn: Callable, loss_fn: Callable):
+    """A jit-compiled ``(x_star, theta) -> (loss, dloss/dtheta)`` for one experiment.
 
     Args:
       energy_fn: ``(x, theta) -> scalar`` energy incl. load potential; ``x`` the free
         DOFs (a flat or shaped array), ``theta`` any pytree of parameters.
       loss_fn: ``(x, theta) -> scalar`` measurement loss at the equilibrium.
-      x_star: the equilibrium (minimiser of ``energy_fn(., theta)``), found by any
-        solver; its accuracy bounds the gradient's accuracy.
-      theta: the parameters.
 
     Returns:
-      ``(loss, grad)`` with ``grad`` a pytree like ``theta``.
+      ``gradient(x_star, theta, hessian_solve=None) -> (loss, grad)``, ``grad`` a
+      pytree like ``theta``. ``x_star`` is the minimiser of ``energy_fn(., theta)``
+      found by any solver (its accuracy bounds the gradient's). ``hessian_solve`` is an
+      optional ``rhs -> H^{-1} rhs`` on flat vectors (e.g. a sparse LU of
+      :meth:`dpdjax.quasistatic.Problem.hessian`): the stiff shells of Table S3 have
+      condition numbers of 1e6-1e8, where a direct solve is the reliable choice.
+      Default: a dense solve up to ``DENSE_HESSIAN_LIMIT`` DOFs, CG on Hessian-vector
+      products above.
     """
-    x_star = jnp.asarray(x_star)
-    loss, (g_x, g_theta) = jax.value_and_grad(loss_fn, argnums=(0, 1))(x_star, theta)
-    flat_gx = g_x.reshape(-1)
-    n = flat_gx.size
     grad_x = jax.grad(energy_fn, argnums=0)
+    loss_parts = jax.jit(jax.value_and_grad(loss_fn, argnums=(0, 1)))
+    dense_hessian = jax.jit(jax.hessian(energy_fn, argnums=0))
 
-    if n <= DENSE_HESSIAN_LIMIT:
-        hessian = jax.hessian(energy_fn, argnums=0)(x_star, theta).reshape(n, n)
-        v = jnp.linalg.solve(hessian, flat_gx)
-    else:
-        hvp = jax.jit(lambda u: jax.jvp(lambda y: grad_x(y, theta), (x_star,),
-                                        (u.reshape(x_star.shape),))[1].reshape(-1))
-        operator = scipy.sparse.linalg.LinearOperator(
-            (n, n), matvec=lambda u: np.asarray(hvp(jnp.asarray(u, x_star.dtype))),
-            dtype=np.float64)
-        solution, info = scipy.sparse.linalg.cg(operator, np.asarray(flat_gx),
-                                                rtol=ADJOINT_RTOL, maxiter=20 * n)
-        if info != 0:
-            raise RuntimeError(f"adjoint CG did not converge (info={info}); the "
-                               "equilibrium Hessian may not be positive definite")
-        v = jnp.asarray(solution, x_star.dtype)
-    _, vjp_theta = jax.vjp(lambda t: grad_x(x_star, t), theta)
-    (mixed,) = vjp_theta(v.reshape(x_star.shape))
-    grad = jax.tree_util.tree_map(lambda a, b: a - b, g_theta, mixed)
-    return loss, grad
+    @jax.jit
+    def hvp(x, theta, u):
+        return jax.jvp(lambda y: grad_x(y, theta), (x,), (u.reshape(x.shape),))[1].reshape(-1)
+
+    @jax.jit
+    def mixed_vjp(x, theta, v):
+        _, pullback = jax.vjp(lambda t: grad_x(x, t), theta)
+        return pullback(v.reshape(x.shape))[0]
+
+    def gradient(x_star, theta, *, hessian_solve: Callable | None = None):
+        x_star = jnp.asarray(x_star)
+        loss, (g_x, g_theta) = loss_parts(x_star, theta)
+        flat_gx = g_x.reshape(-1)
+        n = flat_gx.size
+        if hessian_solve is not None:
+            v = jnp.asarray(hessian_solve(np.asarray(flat_gx)), x_star.dtype)
+        elif n <= DENSE_HESSIAN_LIMIT:
+            v = jnp.linalg.solve(dense_hessian(x_star, theta).reshape(n, n), flat_gx)
+        else:
+            operator = scipy.sparse.linalg.LinearOperator(
+                (n, n), dtype=np.float64,
+                matvec=lambda u: np.asarray(hvp(x_star, theta, jnp.asarray(u, x_star.dtype))))
+            solution, info = scipy.sparse.linalg.cg(operator, np.asarray(flat_gx),
+                                                    rtol=ADJOINT_RTOL, maxiter=20 * n)
+            if info != 0:
+                raise RuntimeError(f"adjoint CG did not converge (info={info}); the "
+                                   "equilibrium Hessian may not be positive definite")
+            v = jnp.asarray(solution, x_star.dtype)
+        mixed = mixed_vjp(x_star, theta, v)
+        return loss, jax.tree_util.tree_map(lambda a, b: a - b, g_theta, mixed)
+
+    return gradient
 
 
 def checkpointed_rollout(step_fn: Callable, carry, n_steps: int, chunk: int | None = None):
