@@ -258,3 +258,16 @@ def test_bad_model_rejected():
         mb.MembraneModel(elasticity="neo-hookean")
     with pytest.raises(ValueError, match="tips"):
         mb.reference_geometry(_meshes()["sheet"], axis="tips")
+
+
+@pytest.mark.parametrize("kind", ["emb", "gv", "sheet"])
+def test_fold_angles_equal_dihedral_angles(kind):
+    # The fast Kantor form (per-triangle normals, xi . xi_14 sine) is the same function
+    # as the Fig. S2 definition: equal to round-off on a deformed mesh.
+    mesh, ref = _setup(kind)
+    x = _deformed(mesh, seed=4)
+    from dpdjax.membrane.kantor import fold_angles
+    fast = fold_angles(x, ref)
+    plain = mb.dihedral_angles(x, ref.dihedrals)
+    for a, b in zip(fast, plain):
+        np.testing.assert_allclose(a, b, atol=1e-13)

@@ -57,6 +57,8 @@ class Reference:
     Attributes:
       triangles: ``[t, 3]`` int vertex indices (inward normals).
       dihedrals: ``[d, 4]`` int, Fig. S2 order ``(x1, x2, x3, x4)``.
+      dihedral_triangles: ``[d, 2]`` int, the two triangles of each pair (normals xi,
+        zeta of Fig. S2).
       edge_length: ``[t]`` l0 = |xi_12^0|.
       edge_length_prime: ``[t]`` l0' = |xi_13^0|.
       edge_dot: ``[t]`` xi_12^0 . xi_13^0 (= l0 l0' cos phi0).
@@ -72,6 +74,7 @@ class Reference:
 
     triangles: jax.Array
     dihedrals: jax.Array
+    dihedral_triangles: jax.Array
     edge_length: jax.Array
     edge_length_prime: jax.Array
     edge_dot: jax.Array
@@ -165,6 +168,7 @@ def reference_geometry(mesh: Mesh, *, spontaneous_angle: float | None = None,
         axis_vertices = None
     return Reference(
         triangles=jnp.asarray(tri), dihedrals=jnp.asarray(mesh.dihedrals),
+        dihedral_triangles=jnp.asarray(mesh.dihedral_triangles),
         edge_length=jnp.asarray(l0), edge_length_prime=jnp.asarray(l0p),
         edge_dot=jnp.asarray(dot0), cos_angle=jnp.asarray(dot0 / (l0 * l0p)),
         sin_angle=jnp.asarray(2.0 * area / (l0 * l0p)), area=jnp.asarray(area),

@@ -73,9 +73,10 @@ class Mesh:
         object.__setattr__(self, "vertices", vertices)
         object.__setattr__(self, "triangles", triangles)
         object.__setattr__(self, "groups", groups)
-        edges, dihedrals, boundary = _topology(triangles)
+        edges, dihedrals, dihedral_triangles, boundary = _topology(triangles)
         object.__setattr__(self, "edges", edges)
         object.__setattr__(self, "dihedrals", dihedrals)
+        object.__setattr__(self, "dihedral_triangles", dihedral_triangles)
         object.__setattr__(self, "boundary_edges", boundary)
         object.__setattr__(self, "vertex_triangles", _vertex_triangles(triangles, len(vertices)))
 
@@ -84,6 +85,9 @@ class Mesh:
     """``[e, 2]`` int32 unique undirected edges, ``i < j``."""
     dihedrals: np.ndarray = dataclasses.field(init=False, repr=False)
     """``[d, 4]`` int32 adjacent-triangle pairs in the Fig. S2 order ``(x1, x2, x3, x4)``."""
+    dihedral_triangles: np.ndarray = dataclasses.field(init=False, repr=False)
+    """``[d, 2]`` int32 the triangles of each pair: ``(x1, x2, x3)`` and ``(x4, x1, x3)``
+    (stored as cyclic rotations of those, so their normals are xi and zeta of Fig. S2)."""
     boundary_edges: np.ndarray = dataclasses.field(init=False, repr=False)
     """``[b, 2]`` int32 directed edges that belong to one triangle only."""
     vertex_triangles: np.ndarray = dataclasses.field(init=False, repr=False)
@@ -175,8 +179,9 @@ def _topology(triangles: np.ndarray):
     x2 = opposite[h1]
     x4 = opposite[h2]
     dihedrals = np.stack([x1, x2, x3, x4], axis=1)
+    dihedral_triangles = np.stack([tri_of[h1], tri_of[h2]], axis=1)
     return (edges.astype(np.int32), dihedrals.astype(np.int32),
-            boundary_edges.astype(np.int32))
+            dihedral_triangles.astype(np.int32), boundary_edges.astype(np.int32))
 
 
 def _vertex_triangles(triangles: np.ndarray, n: int) -> np.ndarray:
