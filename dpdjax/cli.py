@@ -83,9 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar=("LX", "LY"), help="sheet size in r_c")
     m.add_argument("--force", action="store_true", help="overwrite an existing file")
     m.set_defaults(func=_cmd_mesh)
+    from .commands.fit import add_fit_parser
     from .commands.run import add_info_parser, add_run_parser
     add_run_parser(sub)
     add_info_parser(sub)
+    add_fit_parser(sub)
     return parser
 
 

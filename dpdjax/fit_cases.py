@@ -245,9 +245,11 @@ class NonlinearSheetCase(_EquilibriumCase):
             def measure(free, params, load=load, key=f"sigma_{k}"):
                 x = problem.positions(free, load)
                 reaction = jax.grad(problem.full_potential)(x, params, load)
-                return {key: -jnp.sum(reaction[right, 0]) / ly}
+                return {key: jnp.sum(reaction[right, 0]) / ly}
 
-            self.experiments.append(_Experiment(problem, load, measure))
+            # start the solver from the affine (exact, uniform) state, not from rest
+            self.experiments.append(_Experiment(problem, load, measure,
+                                                initial=problem.free_values(X + disp)))
         self.targets = dict(targets or {})
 
 

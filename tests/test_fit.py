@@ -155,3 +155,31 @@ def test_minimize_rejects_bad_bounds_and_keeps_best_on_nan(tmp_path):
     assert not result.converged and "nan" in result.message.lower()
     assert result.params["a"] <= 2.0 and math.isfinite(result.loss)
     assert (tmp_path / "best.json").exists()
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\n[start]\narea_modulus = 1.0\n'
+     '[oops]\n', "unknown section"),
+    ('[fit]\ncase = "rbc"\nfree = ["area_modulus"]\n', "fit.case"),
+    ('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\n', "start values missing"),
+    ('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\nspeed = 1\n', "unknown key"),
+    ('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\n[start]\nKa = 1.0\n',
+     "not a membrane parameter"),
+])
+def test_fit_config_errors(tmp_path, text, message):
+    from dpdjax.commands.fit import FitConfigError, load_fit_config
+    path = tmp_path / "fit.toml"
+    path.write_text(text)
+    with pytest.raises(FitConfigError, match=message):
+        load_fit_config(path)
+
+
+def test_fit_rejects_unstable_targets(tmp_path):
+    # Targets no stable material satisfies (|nu_lt| > sqrt(E_l/E_t)): clear message.
+    from dpdjax.commands.fit import build_case, load_fit_config
+    path = tmp_path / "fit.toml"
+    path.write_text('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\n[start]\n'
+                    'area_modulus = 50.0\n[targets]\nE_t = 250.0\nE_l = 50.0\n'
+                    'nu_lt = 0.8\nG = 5.7\n')
+    with pytest.raises(ValueError, match="nu_lt"):
+        build_case(load_fit_config(path))
