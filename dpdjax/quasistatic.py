@@ -107,6 +107,15 @@ _ARMIJO = 1e-4
 _SHIFT_START = 1e-10
 """First Levenberg shift, relative to the mean |diagonal| of the Hessian."""
 _SHIFT_GROWTH = 100.0
+_PIN_INDEPENDENCE = 0.3
+"""A pinned DOF's rigid-motion row must have at least 30 % of its norm outside the span
+of the rows already pinned (see _rigid_pins); the 3-2-1 DOFs on principal axes have
+~100 %, a DOF along the line joining two pinned vertices ~0."""
+_STEP_ITERATIONS = 40
+"""Newton steps allowed for one continuation step from the previous shape (which
+converges in ~5 while the path is stable); failing that, the step is past a limit
+point and counts as unstable."""
+_POST_BUCKLING_ITERATIONS = 80
 _UNBALANCED = 1e-2
 """A pin reaction above 1e-2 of the load scale means an unbalanced load (a net force or
 torque on a free shell). Below it, a reaction is legitimate: dead forces on a deforming
@@ -268,11 +277,13 @@ def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all") -> np.nda
     """Flat indices of a minimal statically determinate set of DOFs to pin.
 
     The rigid motions that the fixed DOFs leave free are ``R z`` with ``z`` in the null
-    space of ``R[fixed]``. Candidate DOFs are those of the vertex nearest the centroid
-    (A) and, for each principal axis of the vertex cloud, of the vertex farthest out
-    along it and nearest to the axis line through A: the 3-2-1 rule on the principal
-    axes, so that a deformation symmetric about those axes moves no pinned DOF. DOFs
-    are taken greedily, A first, whenever they raise the rank of the pinned set.
+    space of ``R[fixed]``. The 3-2-1 rule on a symmetry axis: A is the vertex at one end
+    of the longest principal axis (a GV cone tip; any vertex of a sphere), B the vertex
+    farthest from A (the other tip; the antipode), C the vertex farthest from the line
+    AB. A is pinned in all directions, B across AB, C normal to the plane ABC; then a
+    deformation symmetric about the axis AB (axial stretch, pressure) moves no pinned
+    DOF except by a rigid translation along AB, and the pins carry no reaction. DOFs are
+    taken greedily in that order (see below).
     """
     x = np.asarray(positions, dtype=np.float64)
     modes = rigid_body_modes(x)
@@ -284,25 +295,41 @@ def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all") -> np.nda
     if k == 0:
         return np.zeros(0, dtype=np.int64)
     centre = x.mean(axis=0)
-    anchor = int(np.argmin(np.linalg.norm(x - centre, axis=1)))
-    rel = x - x[anchor]
     _, _, axes = np.linalg.svd(x - centre, full_matrices=False)
-    candidates = [anchor]
-    for e in axes:
-        along = rel @ e
-        off = np.linalg.norm(rel - along[:, None] * e[None, :], axis=1)
-        far = np.abs(along) >= 0.5 * np.abs(along).max()
-        candidates.append(int(np.flatnonzero(far)[np.argmin(off[far])]))
-    dofs = [3 * v + c for v in dict.fromkeys(candidates) for c in range(3)]
-    dofs += list(range(3 * len(x)))  # fallback: any DOF (degenerate clouds)
-    chosen = []
-    for d in dofs:
-        if fixed_flat[d] or d in chosen:
-            continue
-        if np.linalg.matrix_rank(modes[chosen + [d]], tol=1e-9) > len(chosen):
-            chosen.append(d)
-            if len(chosen) == k:
+    along = (x - centre) @ axes[0]
+    radial = np.linalg.norm((x - centre) - along[:, None] * axes[0][None, :], axis=1)
+    end = along >= along.max() - 1e-9 * (np.ptp(along) + 1.0)
+    first = int(np.flatnonzero(end)[np.argmin(radial[end])])   # nearest the axis, one end
+    second = int(np.argmax(np.linalg.norm(x - x[first], axis=1)))     # the far end
+    line = x[second] - x[first]
+    line = line / (np.linalg.norm(line) or 1.0)
+    rel = x - x[first]
+    third = int(np.argmax(np.linalg.norm(rel - (rel @ line)[:, None] * line[None, :], axis=1)))
+    candidates = [first, second, third]
+    # Greedy Gram-Schmidt over the candidates' DOFs: take the DOF whose rigid-motion row
+    # has the largest part outside the span of the rows already taken, if that part is
+    # at least _PIN_INDEPENDENCE of the row. A DOF that is nearly a combination of the
+    # others (e.g. the second vertex's DOF along the line joining it to the first) would
+    # pin a *deformation* (the distance between the two), so it is refused.
+    chosen, basis = [], np.zeros((0, k))
+    for pool in [[3 * v + c for c in range(3)] for v in dict.fromkeys(candidates)] + [
+            list(range(3 * len(x)))]:
+        pool = [d for d in pool if not fixed_flat[d]]
+        while pool and len(chosen) < k:
+            rows = modes[pool]
+            norms = np.linalg.norm(rows, axis=1)
+            rest = rows - (rows @ basis.T) @ basis
+            part = np.linalg.norm(rest, axis=1) / np.where(norms > 0, norms, 1.0)
+            best = int(np.argmax(part))
+            if part[best] < _PIN_INDEPENDENCE:
                 break
+            chosen.append(pool.pop(best))
+            basis = np.vstack([basis, rest[best] / np.linalg.norm(rest[best])])
+        if len(chosen) == k:
+            break
+    if len(chosen) < k:
+        raise ValueError("could not find DOFs that pin the rigid-body motions "
+                         "(degenerate vertex cloud?)")
     return np.sort(np.asarray(chosen, dtype=np.int64))
 
 
@@ -781,6 +808,7 @@ def _newton(problem, params, load, free, tolerance, max_iter):
     vg = problem.value_and_grad
     value, grad = (np.asarray(a) for a in vg(jnp.asarray(free), params, load))
     noise = _energy_noise(problem, params, load)
+    last_shift = 0.0
     for it in range(max_iter + 1):
         residual = float(np.max(np.abs(grad), initial=0.0))
         tol, _ = tolerance(free)
@@ -792,7 +820,7 @@ def _newton(problem, params, load, free, tolerance, max_iter):
             break
         hess = problem.hessian(free, params, load).tocsc()
         scale = float(np.mean(np.abs(hess.diagonal()))) or 1.0
-        shift, accepted = 0.0, False
+        shift, accepted = last_shift / _SHIFT_GROWTH, False  # 0 after a plain step
         identity = scipy.sparse.identity(hess.shape[0], format="csc")
         for _ in range(12):
             try:
@@ -802,12 +830,19 @@ def _newton(problem, params, load, free, tolerance, max_iter):
             except (RuntimeError, scipy.sparse.linalg.MatrixRankWarning):
                 step = None
             slope = float(grad @ step) if step is not None else np.nan
-            if step is not None and np.all(np.isfinite(step)) and slope < 0:
+            # Descent and positive curvature along the step: an indefinite H (beyond a
+            # buckling point) gives a Newton step towards the saddle; the shift then
+            # grows until the step goes downhill along the unstable mode.
+            curvature = float(step @ (hess @ step)) if step is not None else np.nan
+            if (step is not None and np.all(np.isfinite(step)) and slope < 0
+                    and curvature > 0):
                 accepted, t = _line_search(vg, params, load, free, value, grad, step, slope,
                                            noise)
                 if accepted:
                     break
-            shift = _SHIFT_START * scale if shift == 0.0 else shift * _SHIFT_GROWTH
+            shift = (_SHIFT_START * scale if shift < _SHIFT_START * scale
+                     else shift * _SHIFT_GROWTH)
+        last_shift = shift if shift >= _SHIFT_START * scale * _SHIFT_GROWTH else 0.0
         if not accepted:
             return free, it, "no descent step found (line search failed at every shift)"
         free = free + t * step
@@ -908,7 +943,8 @@ class Continuation:
 def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
                  values: Sequence[float], *, initial=None, check_stability: bool = True,
                  bisections: int = 6, kick: float = 0.05, stop_after_buckling: int | None = None,
-                 solve_kwargs: Mapping | None = None) -> Continuation:
+                 solve_kwargs: Mapping | None = None,
+                 progress: Callable | None = None) -> Continuation:
     """Step a load, reusing the previous shape, and detect the first instability.
 
     Args:
@@ -922,6 +958,7 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
         mean edge length (max vertex displacement) before re-solving.
       stop_after_buckling: stop that many steps after the jump (None: run all values).
       solve_kwargs: extra arguments for :func:`solve`.
+      progress: optional ``(value, state, lowest_eigenvalue) -> None`` after each step.
 
     Returns:
       A :class:`Continuation`.
@@ -933,44 +970,56 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
     critical = bracket = jump = None
     last_stable = (None, None)  # (value, free)
     after = 0
+    def stable_at(value, start):
+        """(stable?, state, unstable mode) at ``value`` starting from ``start``."""
+        state = solve(problem, params, load_of(value), start,
+                      **{"max_iter": _STEP_ITERATIONS, **kwargs})
+        if not state.converged:   # no equilibrium near the previous one: past a limit point
+            return False, state, None
+        vals, vecs = lowest_eigenpairs(problem.hessian(state.free, params, load_of(value)))
+        state.message += f"; lowest Hessian eigenvalue {vals[0]:.3e}"
+        return bool(vals[0] > 0), state, (float(vals[0]), vecs[:, 0])
+
     for value in values:
-        state = solve(problem, params, load_of(value), current, **kwargs)
-        if not state.converged:
-            raise NotConvergedError(f"continuation at load {value:g}: {state.message}", state)
-        lam, vec = (np.nan, None)
         if check_stability and critical is None:
-            vals, vecs = lowest_eigenpairs(problem.hessian(state.free, params, load_of(value)))
-            lam, vec = float(vals[0]), vecs[:, 0]
-            if lam > 0:
+            ok, state, eigen = stable_at(value, current)
+            lam = np.nan if eigen is None else eigen[0]
+            if ok:
                 last_stable = (value, state.free)
             else:
                 lo, free_lo = last_stable
-                lo = values[0] if lo is None else lo
-                hi, free_hi = value, state.free
-                for _ in range(bisections if free_lo is not None else 0):
+                if free_lo is None:
+                    raise NotConvergedError(f"continuation: already unstable at the first "
+                                            f"load {value:g}: {state.message}", state)
+                hi = value
+                for _ in range(bisections):
                     mid = 0.5 * (lo + hi)
-                    trial = solve(problem, params, load_of(mid), free_lo, **kwargs)
-                    val, v = lowest_eigenpairs(problem.hessian(trial.free, params,
-                                                               load_of(mid)))
-                    if val[0] > 0:
+                    ok_mid, trial, eig_mid = stable_at(mid, free_lo)
+                    if ok_mid:
                         lo, free_lo = mid, trial.free
                     else:
-                        hi, free_hi, vec = mid, trial.free, v[:, 0]
+                        hi = mid
+                        if eig_mid is not None:
+                            eigen = eig_mid
                 critical, bracket = 0.5 * (lo + hi), (float(lo), float(hi))
-                before = state.volume
-                amplitude = kick * problem.mean_edge / max(np.max(np.abs(vec)), 1e-300)
-                best = None
-                for sign in (1.0, -1.0):  # both directions of the mode; keep the lower Pi
-                    trial = solve(problem, params, load_of(value),
-                                  state.free + sign * amplitude * vec, **kwargs)
-                    if trial.converged and (best is None or trial.potential < best.potential):
-                        best = trial
-                if best is not None:
-                    state = best
+                before = solve(problem, params, load_of(lo), free_lo, **kwargs).volume
+                mode = None if eigen is None else eigen[1]
+                state = _post_buckling(problem, params, load_of(value), state, mode, kick,
+                                       kwargs)
                 jump = (before, state.volume)
+        else:
+            state = solve(problem, params, load_of(value), current, **kwargs)
+            if not state.converged:
+                state = _post_buckling(problem, params, load_of(value), state, None, kick,
+                                       kwargs)
+            lam = np.nan
         eig.append(lam)
         states.append(state)
         current = state.free
+        if progress is not None:
+            progress(value, state, lam)
+        if not state.converged:
+            break
         if critical is not None:
             after += 1
             if stop_after_buckling is not None and after > stop_after_buckling:
@@ -978,6 +1027,42 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
     eig = np.asarray(eig)
     return Continuation(values=values[:len(states)], states=states, lowest_eigenvalue=eig,
                         stable=eig > 0, critical=critical, critical_bracket=bracket, jump=jump)
+
+
+def _post_buckling(problem, params, load, state, mode, kick, kwargs, tries: int = 2):
+    """Find the buckled equilibrium past an instability.
+
+    Start from ``state`` pushed along the unstable ``mode`` (both signs, growing
+    amplitude; or from ``state`` itself when no mode is known) and minimise with the
+    shifted Newton method (up to _POST_BUCKLING_ITERATIONS steps: a snap-through is a
+    long way). Returns the lowest-Pi stable state found, else the lowest-Pi one
+    (possibly flagged not converged: the continuation then stops there).
+    """
+    polish = {**kwargs, "max_iter": _POST_BUCKLING_ITERATIONS, "on_failure": "return"}
+    starts = [state.free] if mode is None else []
+    amplitude = 0.0 if mode is None else kick * problem.mean_edge / max(
+        np.max(np.abs(mode)), 1e-300)
+    best = None
+    for attempt in range(tries):
+        if mode is not None:
+            starts = [state.free + sign * amplitude * mode for sign in (1.0, -1.0)]
+        for start in starts:
+            trial = solve(problem, params, load, start, **polish)
+            if not np.isfinite(trial.potential):
+                continue
+            lam = np.nan
+            if trial.converged:
+                lam = lowest_eigenpairs(problem.hessian(trial.free, params, load))[0][0]
+                trial.message += f"; lowest Hessian eigenvalue {lam:.3e}"
+            key = (not (trial.converged and lam > 0), trial.potential)
+            if best is None or key < best[0]:
+                best = (key, trial)
+        if best is not None and not best[0][0]:
+            return best[1]
+        if mode is None:
+            break
+        amplitude *= 4.0
+    return best[1] if best is not None else state
 
 
 # --------------------------------------------------------------------------- measuring
