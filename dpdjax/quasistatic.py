@@ -111,11 +111,11 @@ _PIN_INDEPENDENCE = 0.3
 """A pinned DOF's rigid-motion row must have at least 30 % of its norm outside the span
 of the rows already pinned (see _rigid_pins); the 3-2-1 DOFs on principal axes have
 ~100 %, a DOF along the line joining two pinned vertices ~0."""
-_STEP_ITERATIONS = 40
+_STEP_ITERATIONS = 25
 """Newton steps allowed for one continuation step from the previous shape (which
 converges in ~5 while the path is stable); failing that, the step is past a limit
 point and counts as unstable."""
-_POST_BUCKLING_ITERATIONS = 80
+_POST_BUCKLING_ITERATIONS = 60
 _UNBALANCED = 1e-2
 """A pin reaction above 1e-2 of the load scale means an unbalanced load (a net force or
 torque on a free shell). Below it, a reaction is legitimate: dead forces on a deforming
@@ -943,7 +943,7 @@ class Continuation:
 def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
                  values: Sequence[float], *, initial=None, check_stability: bool = True,
                  bisections: int = 6, kick: float = 0.05, stop_after_buckling: int | None = None,
-                 solve_kwargs: Mapping | None = None,
+                 solve_kwargs: Mapping | None = None, post_buckling: bool = True,
                  progress: Callable | None = None) -> Continuation:
     """Step a load, reusing the previous shape, and detect the first instability.
 
@@ -958,6 +958,8 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
         mean edge length (max vertex displacement) before re-solving.
       stop_after_buckling: stop that many steps after the jump (None: run all values).
       solve_kwargs: extra arguments for :func:`solve`.
+      post_buckling: after the instability, look for the buckled state (kick along the
+        unstable mode and re-solve) and go on; False stops at the critical load.
       progress: optional ``(value, state, lowest_eigenvalue) -> None`` after each step.
 
     Returns:
@@ -1003,6 +1005,8 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
                             eigen = eig_mid
                 critical, bracket = 0.5 * (lo + hi), (float(lo), float(hi))
                 before = solve(problem, params, load_of(lo), free_lo, **kwargs).volume
+                if not post_buckling:
+                    break
                 mode = None if eigen is None else eigen[1]
                 state = _post_buckling(problem, params, load_of(value), state, mode, kick,
                                        kwargs)
@@ -1029,7 +1033,7 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
                         stable=eig > 0, critical=critical, critical_bracket=bracket, jump=jump)
 
 
-def _post_buckling(problem, params, load, state, mode, kick, kwargs, tries: int = 2):
+def _post_buckling(problem, params, load, state, mode, kick, kwargs, tries: int = 1):
     """Find the buckled equilibrium past an instability.
 
     Start from ``state`` pushed along the unstable ``mode`` (both signs, growing

@@ -172,7 +172,8 @@ def compression(level: int, pressures_rel) -> dict:
     return out
 
 
-def buckling(level: int, radii, steps: int) -> dict:
+def buckling(level: int, radii, steps: int, bisections: int = 5,
+             post_buckling: bool = True) -> dict:
     params = emb_params()
     per_radius = []
     for radius in radii:
@@ -180,9 +181,10 @@ def buckling(level: int, radii, steps: int) -> dict:
         mesh = icosphere(radius, level)
         problem = qs.make_problem(mesh, params)
         p_classical = classical_buckling_pressure(params, radius)
-        values = np.linspace(0.3, 1.3, steps) * p_classical
+        values = np.linspace(0.5, 1.3, steps) * p_classical
         path = qs.continuation(problem, params, lambda p: qs.make_load(problem, pressure=p),
-                               values, stop_after_buckling=2, progress=lambda v, s, lam: print(
+                               values, stop_after_buckling=2, bisections=bisections,
+                               post_buckling=post_buckling, progress=lambda v, s, lam: print(
                                    f"    dp = {v:9.2f}  V/V0 = {s.volume / mesh.signed_volume():.5f}"
                                    f"  lowest eigenvalue {lam:10.3e}  {s.iterations} it"
                                    f"  ({time.time() - t0:.0f} s)", flush=True))
@@ -218,7 +220,7 @@ def buckling(level: int, radii, steps: int) -> dict:
 
 
 def run(quick: bool = False, out_dir="out/emb", plot: bool = True, parts=("stretch",
-        "compress", "buckle")) -> dict:
+        "compress", "buckle"), buckling_level: int | None = None) -> dict:
     t0 = time.time()
     res = {"params": emb_params()._asdict(), "quick": quick}
     if "stretch" in parts:
@@ -228,8 +230,10 @@ def run(quick: bool = False, out_dir="out/emb", plot: bool = True, parts=("stret
         res["compression"] = compression(2 if quick else 4, [0.1, 1.0] if quick
                                          else [0.05, 0.2, 0.5, 1.0])
     if "buckle" in parts:
-        res["buckling"] = buckling(3 if quick else 4, [3.0, 4.0] if quick
-                                   else [3.0, 4.0, 5.0, 6.0], 6 if quick else 11)
+        level = buckling_level or (2 if quick else 3)
+        res["buckling"] = buckling(level, [3.0, 4.0] if quick else [3.0, 4.0, 5.0, 6.0],
+                                   5 if quick else 9, bisections=3 if quick else 5,
+                                   post_buckling=not quick)
     res["seconds"] = time.time() - t0
     if out_dir is not None:
         out = pathlib.Path(out_dir)
@@ -307,8 +311,11 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="small, fast variant")
     parser.add_argument("--out", default="out/emb", help="output directory")
     parser.add_argument("--parts", default="stretch,compress,buckle")
+    parser.add_argument("--buckling-level", type=int, default=None,
+                        help="icosphere level for buckling (default 3; quick 2)")
     args = parser.parse_args(argv)
-    res = run(args.quick, args.out, parts=tuple(args.parts.split(",")))
+    res = run(args.quick, args.out, parts=tuple(args.parts.split(",")),
+              buckling_level=args.buckling_level)
     if "stretching" in res:
         for r in res["stretching"]["rows"]:
             print(f"stretch F = {r['force']:.4g}: D = {r['diameter']:.5f}, S65 "

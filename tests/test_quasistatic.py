@@ -147,3 +147,43 @@ def test_sheet_moduli_within_two_percent():
         assert res["measured"][key]["small_strain_rel_error"] < 0.005, key
     # consistent edge loads: bulk and boundary strain agree (patch test) to 1e-3
     assert res["bulk_vs_boundary_max_difference"] < 1e-3
+
+
+def test_emb_compression_matches_s71_within_three_percent():
+    """SI S3.2 (fast variant, level-2 icosphere): dV/V vs dp against S71 with
+    R_eff = 3 V0 / A0 within 3 % at small dp (the SI's bar; measured ~0.3 %), and the
+    orthotropic sphere against the membrane result (3/2)(eps_l + eps_t) within 3 %,
+    while S72 as printed is off by >10 % (it is the cylinder formula)."""
+    res = _experiment("emb_mechanics").run(quick=True, out_dir=None, parts=("compress",))
+    iso, ortho = res["compression"]["isotropic"], res["compression"]["orthotropic"]
+    assert abs(iso["small_dp_rel_error"]) < 0.03 and abs(iso["slope_rel_error"]) < 0.03
+    assert abs(ortho["small_dp_rel_error"]) < 0.03
+    printed = ortho["theory"]["S72_printed"] / ortho["theory"]["membrane"]
+    assert abs(printed - 1) > 0.1
+
+
+def test_gv_stretching_gives_e_l():
+    """SI S3.3 (fast variant, ~300 vertices): E_l from S74 within 3 % and nu_lt from
+    S75 within 8 %. Why not tighter: the coarse cylinder has ~15 vertices around, its
+    polygonal cross-section and the cone junctions ~2 r_c from the measured middle
+    cost ~1 % on E_l and ~4 % on nu_lt (the hoop strain is the smaller, noisier one);
+    the default mesh (edge 0.4) does better (see experiments/gv_mechanics.py)."""
+    res = _experiment("gv_mechanics").run(quick=True, out_dir=None, parts=("stretch",))
+    assert res["stretching"]["E_l"]["max_rel_error"] < 0.03
+    assert res["stretching"]["nu_lt"]["max_rel_error"] < 0.08
+
+
+def test_buckling_detected_by_lowest_eigenvalue():
+    """SI S3.2 buckling (fast variant, level-2 spheres, R = 3 and 4): the lowest Hessian
+    eigenvalue falls with dp and crosses zero; the critical pressure is bracketed
+    (bisection) and of the order of the classical S73 value. The coarse mesh (edge ~0.8
+    r_c against a buckling wavelength of ~1.8 r_c) only fixes C to within ~30 %:
+    asserted 0.7 < C < 1.4; the default run (level 3) is the measurement."""
+    res = _experiment("emb_mechanics").run(quick=True, out_dir=None, parts=("buckle",))
+    for r in res["buckling"]["radii"]:
+        lam = np.array(r["lowest_eigenvalue"])
+        assert np.all(np.diff(lam[np.isfinite(lam)]) < 0)
+        lo, hi = r["bracket"]
+        assert lo < r["dp_c"] < hi and (hi - lo) < 0.2 * r["dp_classical"]
+        assert 0.7 < r["C_single"] < 1.4
+    assert 0.7 < res["buckling"]["fit"]["C"] < 1.4
