@@ -11,6 +11,8 @@ into a loss and its gradient (:meth:`value_and_grad`), ready for
 * :class:`NonlinearSheetCase`: an equibiaxial large-strain stress-strain curve of an
   isotropic S9 sheet, to fit the nonlinear a3, a4 (equibiaxial strain has beta = 0, so
   the curve probes K_a, a3, a4 only).
+* :class:`GasVesicleCase` (S3.3): stretch a GV along its axis (S74) and twist its ends
+  by +-theta/2 (Fig. S7), measuring E_l and G as ``experiments/gv_mechanics.py`` does.
 * :class:`DynamicShellCase`: a membrane-only microbubble integrated with the modified
   velocity-Verlet (S81-S84) plus a viscous drag for >= 1,000 steps from an inflated
   start; the loss compares the volume history with a target history. Gradient: reverse
@@ -31,10 +33,10 @@ from . import elastic, integrate, quasistatic as qs
 from .fit import make_equilibrium_gradient
 from .membrane import (MembraneModel, MembraneParams, enclosed_volume, membrane_forces,
                        reference_geometry)
-from .mesh import icosphere, sheet
+from .mesh import gas_vesicle, icosphere, sheet
 
-__all__ = ["SheetCase", "NonlinearSheetCase", "DynamicShellCase", "params_with",
-           "sheet_moduli_for"]
+__all__ = ["SheetCase", "NonlinearSheetCase", "GasVesicleCase", "DynamicShellCase",
+           "params_with", "sheet_moduli_for"]
 
 
 def params_with(base: MembraneParams, values: Mapping) -> MembraneParams:
@@ -251,6 +253,83 @@ class NonlinearSheetCase(_EquilibriumCase):
             self.experiments.append(_Experiment(problem, load, measure,
                                                 initial=problem.free_values(X + disp)))
         self.targets = dict(targets or {})
+
+
+class GasVesicleCase(_EquilibriumCase):
+    """Measure E_l (axial stretching, S74) and G (torsion, Fig. S7) of a discrete GV.
+
+    The same measurements as ``experiments/gv_mechanics.py``, written in jnp so the
+    adjoint can differentiate them:
+
+    * stretching: total force F = strain x E_l(target) x 2 pi R_0 along +-z on the two
+      caps (shares with the force centre on the axis); the axial strain is the
+      least-squares slope of z vs z_0 over the middle half of the cylinder minus 1, so
+      ``E_l = F / (2 pi R_0 eps_zz)``;
+    * torsion: both caps held rigidly and turned by +-theta/2, gamma = R_0 theta /
+      H_cyl^0 = strain; the torque of the support forces on the top cap gives
+      ``sigma = T / (2 pi R_0^2)`` and ``G = sigma / gamma``.
+
+    Args:
+      targets: ``{"E_l", "G"}`` (model units), e.g. from Table S3.
+      base: the parameters not fitted (K_a, mu, kappa_b of Table S3).
+      edge_length: mesh resolution (the discretisation cost of the fit depends on it).
+      strain: the strain both experiments aim at.
+    """
+
+    def __init__(self, targets: Mapping, base: MembraneParams, *, diameter=4.0,
+                 height=14.3, cone_height=2.1, edge_length=0.8, strain=1e-3):
+        self.targets = dict(targets)
+        self.base = base
+        mesh = gas_vesicle(diameter, height, cone_height, edge_length=edge_length)
+        self.mesh = mesh
+        model = MembraneModel(elasticity="orthotropic")
+        X = mesh.vertices
+        r0, hcyl = 0.5 * diameter, height - 2 * cone_height
+        cylinder = np.zeros(mesh.n_vertices, dtype=bool)
+        cylinder[mesh.groups["cylinder"]] = True
+        middle = jnp.asarray(np.flatnonzero(cylinder & (np.abs(X[:, 2]) < hcyl / 4)))
+        z0 = jnp.asarray(X[:, 2])[middle]
+
+        free = qs.make_problem(mesh, base, model=model)
+        force = strain * self.targets.get("E_l", 1.0) * 2 * np.pi * r0
+        load_stretch = qs.make_load(free, forces=_axial_cap_forces(mesh, force))
+
+        def measure_stretch(y, params):
+            z = free.positions(y, load_stretch)[middle, 2]
+            slope = jnp.sum((z0 - z0.mean()) * (z - z.mean())) / jnp.sum((z0 - z0.mean())**2)
+            return {"E_l": force / (2 * np.pi * r0) / (slope - 1.0)}
+
+        held = qs.make_problem(mesh, base, model=model,
+                               fixed={"cap_top": "xyz", "cap_bottom": "xyz"})
+        top, bottom = mesh.groups["cap_top"], mesh.groups["cap_bottom"]
+        theta = strain * hcyl / r0
+        disp = (qs.rotation_displacements(X, top, theta / 2)
+                + qs.rotation_displacements(X, bottom, -theta / 2))
+        load_twist = qs.make_load(held, displacements=disp)
+        top_j = jnp.asarray(top)
+
+        def measure_twist(y, params):
+            x = held.positions(y, load_twist)
+            support = jax.grad(held.full_potential)(x, params, load_twist)[top_j]
+            torque = jnp.sum(x[top_j, 0] * support[:, 1] - x[top_j, 1] * support[:, 0])
+            return {"G": torque / (2 * np.pi * r0**2) / strain}
+
+        self.experiments = [_Experiment(free, load_stretch, measure_stretch),
+                            _Experiment(held, load_twist, measure_twist)]
+
+
+def _axial_cap_forces(mesh, force: float) -> np.ndarray:
+    """+-F along z on the cap groups, shared so that each cap's force centre lies on the
+    axis (least-norm correction of equal shares; equal shares on a relaxed mesh leave a
+    ~1e-3 r_c lever arm, a couple the free shell cannot balance)."""
+    f = np.zeros_like(mesh.vertices)
+    for name, sign in (("cap_top", 1.0), ("cap_bottom", -1.0)):
+        idx = mesh.groups[name]
+        a = np.vstack([np.ones(len(idx)), mesh.vertices[idx, :2].T])
+        w0 = np.full(len(idx), 1.0 / len(idx))
+        w = w0 - a.T @ np.linalg.solve(a @ a.T, a @ w0 - np.array([1.0, 0.0, 0.0]))
+        f[idx, 2] = sign * force * w
+    return f
 
 
 class DynamicShellCase:

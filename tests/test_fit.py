@@ -183,3 +183,28 @@ def test_fit_rejects_unstable_targets(tmp_path):
                     'nu_lt = 0.8\nG = 5.7\n')
     with pytest.raises(ValueError, match="nu_lt"):
         build_case(load_fit_config(path))
+
+
+def test_gas_vesicle_gradient_matches_finite_differences():
+    """GV stretching + torsion loss (S74, Fig. S7) in the GV unit set: adjoint vs FD.
+
+    Table S3 moduli are ~1e4-1e5, the equilibria are solved to 1e-9 of the load;
+    Richardson FD with h = 1e-3: tolerance 1e-6 of the gradient norm.
+    """
+    from dpdjax import elastic, units
+    table = units.gv_parameters()
+    base = MembraneParams(**{k: table[k].model for k in (
+        "area_modulus", "shear_modulus", "longitudinal_shear", "anisotropic_stiffness",
+        "bending")})
+    _, el, _, g = (float(v) for v in elastic.orthotropic_constants(
+        base.area_modulus, base.shear_modulus, base.longitudinal_shear,
+        base.anisotropic_stiffness))
+    case = fit_cases.GasVesicleCase({"E_l": el, "G": g}, base, edge_length=0.8)
+    start = {"longitudinal_shear": 1.3 * base.longitudinal_shear,
+             "anisotropic_stiffness": 0.7 * base.anisotropic_stiffness}
+    _, grad = case.value_and_grad(start)
+    norm = math.sqrt(sum(v * v for v in grad.values()))
+    for key in start:
+        fd = _richardson(lambda p: case.value_and_grad(dict(start, **{key: p}))[0],
+                         start[key], 1e-3)
+        assert abs(grad[key] - fd) < 1e-6 * norm, (key, grad[key], fd)

@@ -3,7 +3,8 @@
 The config is TOML (see ``configs/fit_*.toml``)::
 
     [fit]
-    case = "sheet"            # "sheet" (S3.1), "nonlinear" (S9 a3/a4), "dynamic" (S81-S84)
+    case = "sheet"            # "sheet" (S3.1), "nonlinear" (S9 a3/a4), "gv" (S3.3),
+                              # "dynamic" (S81-S84)
     free = ["area_modulus", ...]   # MembraneParams fields to fit
     log_space = true          # fit log(p): keeps moduli positive
     max_iterations = 100
@@ -27,7 +28,7 @@ import tomllib
 
 _FIT_KEYS = {"case", "free", "log_space", "max_iterations", "out"}
 _SECTIONS = {"fit", "start", "base", "targets", "case"}
-_CASES = ("sheet", "nonlinear", "dynamic")
+_CASES = ("sheet", "nonlinear", "gv", "dynamic")
 
 
 class FitConfigError(ValueError):
@@ -76,7 +77,7 @@ def load_fit_config(path) -> dict:
 
 def build_case(raw: dict):
     """The case object and a ``response(values) -> dict`` for plotting fitted vs target."""
-    from .. import elastic, fit_cases
+    from .. import elastic, fit_cases, units
     from ..membrane import MembraneParams
 
     kind = raw["fit"]["case"]
@@ -99,6 +100,20 @@ def build_case(raw: dict):
         reference = fit_cases.NonlinearSheetCase(truth, strains, **options)
         case = fit_cases.NonlinearSheetCase(base, strains, **options,
                                             targets=reference.measure({}))
+        return case, case.measure
+    if kind == "gv":
+        # Defaults: Table S3 in the GV unit set for the fixed moduli and the targets
+        # (E_l = E_l^3D h f_scale, G = mu as the paper estimates it).
+        table = units.gv_parameters()
+        defaults = {k: table[k].model for k in ("area_modulus", "shear_modulus",
+                                               "longitudinal_shear", "anisotropic_stiffness",
+                                               "bending")}
+        base = MembraneParams(**{**defaults, **raw.get("base", {})})
+        el = units.GV_UNITS.to_model(
+            units.GVInputs().young_l_3d * units.GVInputs().thickness * units.GV_UNITS.f_scale,
+            "N/m")
+        targets = {"E_l": el, "G": table["longitudinal_shear"].model, **targets}
+        case = fit_cases.GasVesicleCase(targets, base, **options)
         return case, case.measure
     case = fit_cases.DynamicShellCase(base, **options)
     case.set_target(targets)
@@ -130,9 +145,10 @@ def run_fit(config_path, out=None, quiet=False) -> dict:
                "converged": result.converged, "message": result.message,
                "wall_time_s": result.wall_time,
                "targets": raw.get("targets", {})}
-    if settings["case"] == "sheet":
+    if settings["case"] in ("sheet", "gv"):
         summary["measured_at_fit"] = response(result.params)
-        summary["continuum_moduli_of_targets"] = _continuum(raw)
+        summary["targets"] = case.targets
+        summary["continuum_moduli_of_targets"] = _continuum(raw, case)
     (out_dir / "result.json").write_text(json.dumps(
         {**summary, "history": result.history}, indent=2, default=_jsonable))
     _plot(out_dir, settings["case"], result, case, response, start)
@@ -143,11 +159,24 @@ def run_fit(config_path, out=None, quiet=False) -> dict:
     return summary
 
 
-def _continuum(raw):
+def _continuum(raw, case):
+    """What S24-S27 give for the targets: the fit's distance from it is the cost of the
+    discretisation (and of the finite strain of the measurement)."""
     from .. import fit_cases
     t = raw.get("targets", {})
     if {"E_t", "E_l", "nu_lt", "G"} <= set(t):
         return fit_cases.sheet_moduli_for(t)
+    if raw["fit"]["case"] == "gv":
+        from .. import elastic
+        b = case.base
+        et = float(elastic.orthotropic_constants(b.area_modulus, b.shear_modulus,
+                                                 b.longitudinal_shear,
+                                                 b.anisotropic_stiffness)[0])
+        nu = float(elastic.orthotropic_constants(b.area_modulus, b.shear_modulus,
+                                                 b.longitudinal_shear,
+                                                 b.anisotropic_stiffness)[2])
+        return fit_cases.sheet_moduli_for({"E_t": et, "E_l": case.targets["E_l"],
+                                           "nu_lt": nu, "G": case.targets["G"]})
     return None
 
 
