@@ -219,14 +219,17 @@ def tune(repeats, n=24_000):
     print("| setting | particle-steps/s | rebuilds/step | rebuild ms | force ms | slots |")
     print("|---|---|---|---|---|---|")
     rows = []
-    variants = [("skin 0.3, x1.25 (default)", nbmod.NeighborSettings(), "gaussian")]
+    variants = [("skin 0.3, x1.25, ordered_sparse (default)", nbmod.NeighborSettings(),
+                 "gaussian")]
+    variants += [("no skin, rebuild every step", nbmod.NeighborSettings(skin=0.0), "gaussian")]
     variants += [(f"skin {s}", nbmod.NeighborSettings(skin=s), "gaussian")
                  for s in (0.15, 0.5, 0.8)]
     variants += [(f"capacity x{c}", nbmod.NeighborSettings(capacity_multiplier=c), "gaussian")
                  for c in (1.1, 1.5)]
+    variants += [("dense jax-md search", nbmod.NeighborSettings(format="dense"), "gaussian")]
     variants += [("uniform noise", nbmod.NeighborSettings(), "uniform")]
+    warm = equilibrated(n, jnp.float32, nbmod.NeighborSettings())
     for name, settings, noise in variants:
-        warm = equilibrated(n, jnp.float32, settings)
         r = measure(n, jnp.float32, 0.01, 50, repeats, settings, noise, warm=warm)
         r["setting"] = name
         rows.append(r)

@@ -124,6 +124,13 @@ def diffusion_vs_kernel_power(scale):
     return rows
 
 
+def fitted_alpha(rows):
+    """Least-squares alpha of p - rho k_BT = alpha a rho^2 over the measured densities."""
+    x = np.array([25.0 * r["density"] ** 2 for r in rows])
+    y = np.array([r["pressure"] - r["density"] * r["kT"] for r in rows])
+    return float(x @ y / (x @ x))
+
+
 def plot(report, path):
     import matplotlib
 
@@ -142,6 +149,8 @@ def plot(report, path):
                    [r["pressure_error"] for r in e], fmt="o", label="dpdjax")
     ax[1].plot(rho, rho + GROOT_WARREN_ALPHA * 25 * rho**2, "--",
                label="Groot-Warren alpha = 0.101")
+    alpha_fit = fitted_alpha(e)
+    ax[1].plot(rho, rho + alpha_fit * 25 * rho**2, ":", label=f"fit alpha = {alpha_fit:.4f}")
     ax[1].plot([3.0], [PUBLISHED_PRESSURE], "x", ms=10, label="published 23.64")
     ax[1].set(xlabel="rho", ylabel="p", title="equation of state, a = 25")
     ax[1].legend()
@@ -166,6 +175,7 @@ def main():
     report = {"side": SIDE, "quick": args.quick}
     report["temperature_vs_dt"] = temperature_vs_dt(scale)
     report["equation_of_state"] = equation_of_state(scale)
+    report["alpha_fit"] = fitted_alpha(report["equation_of_state"])
     report["diffusion_vs_kernel_power"] = diffusion_vs_kernel_power(scale)
     report["wall_s"] = time.perf_counter() - t0
     (OUT / "dpd_validation.json").write_text(json.dumps(report, indent=1))

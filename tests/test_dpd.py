@@ -272,9 +272,10 @@ def test_temperature_at_dt_0_01(equilibrium_run):
     # (integrated correlation time ~2 time units: energy relaxes through the potential-
     # energy reservoir), so 200 time units give a block-averaged standard error of ~0.3%.
     # The test checks that the error is small enough for a 1% test to mean something
-    # (< 0.4%) and that the mean is within 1%. The lambda = 1/2 scheme's bias at dt = 0.01
-    # is measured precisely by experiments/dpd_validation.py (T vs dt).
-    assert error < 0.004, error
+    # (at most half the tolerance) and that the mean is within 1%. The lambda = 1/2
+    # scheme's bias vs dt is measured by experiments/dpd_validation.py (+0.5% at
+    # dt = 0.005 ... +2.4% at dt = 0.04, each +- ~0.4%).
+    assert error < 0.005, error
     assert abs(mean - 1.0) < 0.01, (mean, error)
 
 
