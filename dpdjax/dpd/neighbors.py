@@ -46,11 +46,13 @@ __all__ = [
 ]
 
 # Skin r_s: the list holds pairs up to r_c + r_s. Measured at N = 24,000, rho = 3,
-# dt = 0.01 (experiments/bench_dpd.py): 0.3 gives the best total time per step of the
-# values tried (rebuild frequency against list length).
+# dt = 0.01, float32 (experiments/bench_dpd.py --tune, shared 2-core CPU): particle-steps/s
+# 2.9e4 (no skin, rebuild every step), 8.7e4 (0.15), 1.27e5 (0.3), 9.2e4 (0.5),
+# 5.6e4 (0.8): 0.3 balances rebuild frequency (0.30 per step) against list length.
 DEFAULT_SKIN = 0.3
 # jax-md's default slack over the allocation-time occupancy of the cells and of the pair
 # list; the fluid's density fluctuations rarely exceed it (re-allocations are counted).
+# 1.1 and 1.5 measured no better (within the noise of a shared CPU).
 DEFAULT_CAPACITY_MULTIPLIER = 1.25
 # The cell-list rebuild materialises N x 27 x cell_capacity candidate pairs (ids, gathered
 # positions, distances). Refuse configurations whose buffer would exceed this, instead of
