@@ -273,7 +273,8 @@ def rigid_body_modes(positions) -> np.ndarray:
     return q
 
 
-def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all") -> np.ndarray:
+def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all",
+                candidates=None) -> np.ndarray:
     """Flat indices of a minimal statically determinate set of DOFs to pin.
 
     The rigid motions that the fixed DOFs leave free are ``R z`` with ``z`` in the null
@@ -294,6 +295,14 @@ def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all") -> np.nda
     k = modes.shape[1]
     if k == 0:
         return np.zeros(0, dtype=np.int64)
+    if candidates is not None:
+        candidates = [int(v) for v in candidates]
+    else:
+        candidates = _axis_candidates(x)
+    return _greedy_pins(modes, fixed_flat, candidates, k, len(x))
+
+
+def _axis_candidates(x):
     centre = x.mean(axis=0)
     _, _, axes = np.linalg.svd(x - centre, full_matrices=False)
     along = (x - centre) @ axes[0]
@@ -305,7 +314,10 @@ def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all") -> np.nda
     line = line / (np.linalg.norm(line) or 1.0)
     rel = x - x[first]
     third = int(np.argmax(np.linalg.norm(rel - (rel @ line)[:, None] * line[None, :], axis=1)))
-    candidates = [first, second, third]
+    return [first, second, third]
+
+
+def _greedy_pins(modes, fixed_flat, candidates, k, n):
     # Greedy Gram-Schmidt over the candidates' DOFs: take the DOF whose rigid-motion row
     # has the largest part outside the span of the rows already taken, if that part is
     # at least _PIN_INDEPENDENCE of the row. A DOF that is nearly a combination of the
@@ -313,7 +325,7 @@ def _rigid_pins(positions, fixed_flat: np.ndarray, which: str = "all") -> np.nda
     # pin a *deformation* (the distance between the two), so it is refused.
     chosen, basis = [], np.zeros((0, k))
     for pool in [[3 * v + c for c in range(3)] for v in dict.fromkeys(candidates)] + [
-            list(range(3 * len(x)))]:
+            list(range(3 * n))]:
         pool = [d for d in pool if not fixed_flat[d]]
         while pool and len(chosen) < k:
             rows = modes[pool]
@@ -610,7 +622,8 @@ def _compile(problem: Problem) -> dict:
 def make_problem(mesh: Mesh, params: MembraneParams | None = None, *,
                  model: MembraneModel = MembraneModel(), ref: Reference | None = None,
                  fixed: np.ndarray | Mapping | None = None, pin_rigid: str = "all",
-                 reference_positions=None, **reference_kwargs) -> Problem:
+                 reference_positions=None, pin_vertices: Sequence[int] | None = None,
+                 **reference_kwargs) -> Problem:
     """Set up a quasi-static problem.
 
     Args:
@@ -628,6 +641,10 @@ def make_problem(mesh: Mesh, params: MembraneParams | None = None, *,
         ``"none"`` keeps all rigid modes (singular Hessian).
       reference_positions: displacements are measured from these (default mesh
         vertices).
+      pin_vertices: ``(A, B, C)`` for the 3-2-1 pins instead of the automatic choice.
+        With dead forces, put A and B on the load's symmetry axis (e.g. the two poles
+        of a stretched sphere): pins off that axis make the shell turn a little
+        against the loads as it deforms, and the pins then carry the load's couple.
       **reference_kwargs: passed to :func:`~dpdjax.membrane.reference_geometry`
         (``axis=``, ``spontaneous_angle=``).
 
@@ -649,7 +666,8 @@ def make_problem(mesh: Mesh, params: MembraneParams | None = None, *,
                     dtype=np.float64)
     if pin_rigid not in ("all", "translations", "none"):
         raise ValueError(f"pin_rigid must be 'all', 'translations' or 'none', got {pin_rigid!r}")
-    pins = (_rigid_pins(x0, prescribed.reshape(-1), pin_rigid) if pin_rigid != "none"
+    pins = (_rigid_pins(x0, prescribed.reshape(-1), pin_rigid, pin_vertices)
+            if pin_rigid != "none"
             else np.zeros(0, dtype=np.int64))
     fixed_mask = prescribed.copy().reshape(-1)
     fixed_mask[pins] = True

@@ -10,6 +10,10 @@ difference across the shell).
   the equatorial diameter D (mean of 2 sqrt(x^2 + y^2) over the vertices within
   +-EQUATOR_BAND of the equator, relative to the same vertices at rest) against S65,
   D = D_0 - F / (2 pi mu).
+  Forces stay below 0.75 % diameter change: the equator is in hoop compression
+  (sigma_phiphi = -F / (2 pi R), S64) and at ~1.5 % it reaches the compressive
+  buckling stress of the shell, 2 sqrt(kappa E) / R, and wrinkles (the solver then
+  stops converging, as it should).
 * Compression: dV/V vs dp against S71, dV/V = -3 R dp / (4 K_a). For the discrete
   shell R is taken as R_eff = 3 V_0 / A_0 of the polyhedron: under uniform scaling
   the S9 energy gives exactly dV/V = -(9 V_0 / (4 K_a A_0)) dp, which is S71 with that
@@ -114,16 +118,21 @@ def stretching(level: int, forces_rel) -> dict:
     polar = np.arccos(np.clip(X[:, 2] / radius, -1, 1))
     north, south = np.flatnonzero(polar < CAP_ANGLE), np.flatnonzero(polar > math.pi - CAP_ANGLE)
     equator = np.flatnonzero(np.abs(X[:, 2]) < EQUATOR_BAND * radius)
-    problem = qs.make_problem(mesh, params)
+    # 3-2-1 pins on the stretch axis: the poles and an equator vertex (qs.make_problem)
+    problem = qs.make_problem(mesh, params, pin_vertices=(
+        mesh.groups["north"][0], mesh.groups["south"][0], equator[0]))
     rho0 = np.hypot(X[equator, 0], X[equator, 1])
     d0 = 2.0 * radius
-    rows = []
+    rows, previous = [], None
     for rel in forces_rel:
         force = rel * 2.0 * math.pi * params.shear_modulus * d0   # D/D0 = 1 - rel in S65
         f = np.zeros_like(X)
         f[north, 2] = force / len(north)
         f[south, 2] = -force / len(south)
-        eq = qs.solve(problem, params, qs.make_load(problem, forces=f))
+        # load continuation: start from the previous (smaller-force) shape
+        eq = qs.solve(problem, params, qs.make_load(problem, forces=f), previous,
+                      max_iter=200)
+        previous = eq.free
         x = eq.positions
         ratio = float(np.mean(np.hypot(x[equator, 0], x[equator, 1]) / rho0))
         length = float(x[north, 2].mean() - x[south, 2].mean()) / float(
@@ -189,11 +198,14 @@ def buckling(level: int, radii, steps: int, bisections: int = 5,
                                    f"  lowest eigenvalue {lam:10.3e}  {s.iterations} it"
                                    f"  ({time.time() - t0:.0f} s)", flush=True))
         v0 = mesh.signed_volume()
+        ok = np.array([s.converged for s in path.states])   # the post-buckling try may fail
         per_radius.append({
             "R": radius, "vertices": mesh.n_vertices, "edge": problem.mean_edge,
-            "dp_classical": p_classical, "dp": path.values.tolist(),
-            "V_over_V0": (path.volumes / v0).tolist(),
-            "lowest_eigenvalue": path.lowest_eigenvalue.tolist(),
+            "dp_classical": p_classical, "dp": path.values[ok].tolist(),
+            "V_over_V0": (path.volumes[ok] / v0).tolist(),
+            "lowest_eigenvalue": path.lowest_eigenvalue[ok].tolist(),
+            "post_buckling_converged": bool(path.critical is not None and ok[-1]
+                                            and len(ok) > int(np.sum(path.stable))),
             "dp_c": path.critical, "bracket": path.critical_bracket,
             "C_single": None if path.critical is None else path.critical / p_classical,
             "jump_V_over_V0": None if path.jump is None else [j / v0 for j in path.jump],
@@ -225,7 +237,7 @@ def run(quick: bool = False, out_dir="out/emb", plot: bool = True, parts=("stret
     res = {"params": emb_params()._asdict(), "quick": quick}
     if "stretch" in parts:
         res["stretching"] = stretching(2 if quick else 4, [0.002, 0.01] if quick
-                                       else [0.002, 0.005, 0.01, 0.02])
+                                       else [0.001, 0.0025, 0.005, 0.0075])
     if "compress" in parts:
         res["compression"] = compression(2 if quick else 4, [0.1, 1.0] if quick
                                          else [0.05, 0.2, 0.5, 1.0])
