@@ -165,6 +165,8 @@ def test_minimize_rejects_bad_bounds_and_keeps_best_on_nan(tmp_path):
     ('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\nspeed = 1\n', "unknown key"),
     ('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\n[start]\nKa = 1.0\n',
      "not a membrane parameter"),
+    ('[fit]\ncase = "sheet"\nfree = ["area_modulus"]\n[start]\narea_modulus = 1.0\n'
+     '[bounds]\narea_modulus = [5.0, 2.0]\n', "low < high"),
 ])
 def test_fit_config_errors(tmp_path, text, message):
     from dpdjax.commands.fit import FitConfigError, load_fit_config

@@ -11,6 +11,7 @@ The config is TOML (see ``configs/fit_*.toml``)::
     out = "out/fit_sheet"     # JSON + PNG written here
 
     [start]                   # starting values of the free parameters
+    [bounds]                  # optional: name = [low, high] (natural units)
     [base]                    # fixed MembraneParams values
     [targets]                 # case-specific: engineering constants, or "truth" values
     [case]                    # case-specific settings (mesh size, strain, steps, ...)
@@ -27,7 +28,7 @@ import pathlib
 import tomllib
 
 _FIT_KEYS = {"case", "free", "log_space", "max_iterations", "out"}
-_SECTIONS = {"fit", "start", "base", "targets", "case"}
+_SECTIONS = {"fit", "start", "base", "targets", "case", "bounds"}
 _CASES = ("sheet", "nonlinear", "gv", "dynamic")
 
 
@@ -66,6 +67,13 @@ def load_fit_config(path) -> dict:
                                      f"allowed: {list(MembraneParams._fields)}")
             if not isinstance(value, (int, float)):
                 raise FitConfigError(f"{path}: {section}.{name} must be a number, got {value!r}")
+    for name, pair in raw.get("bounds", {}).items():
+        if name not in free:
+            raise FitConfigError(f"{path}: bounds.{name} is not a free parameter; free: {free}")
+        if not (isinstance(pair, list) and len(pair) == 2
+                and all(isinstance(v, (int, float)) for v in pair) and pair[0] < pair[1]):
+            raise FitConfigError(f"{path}: bounds.{name} must be [low, high] with low < high, "
+                                 f"got {pair!r}")
     missing = [n for n in free if n not in raw.get("start", {})]
     if missing:
         raise FitConfigError(f"{path}: start values missing for free parameter(s) {missing}")
@@ -134,7 +142,8 @@ def run_fit(config_path, out=None, quiet=False) -> dict:
     case, response = build_case(raw)
     free = settings["free"]
     start = {n: float(raw["start"][n]) for n in free}
-    result = fit.minimize(case.value_and_grad, start,
+    bounds = {n: tuple(float(v) for v in pair) for n, pair in raw.get("bounds", {}).items()}
+    result = fit.minimize(case.value_and_grad, start, bounds=bounds,
                           log_space=free if settings.get("log_space", True) else (),
                           max_iterations=int(settings.get("max_iterations", 100)),
                           progress=None if quiet else print,
