@@ -292,7 +292,7 @@ class GasVesicleCase(_EquilibriumCase):
 
         free = qs.make_problem(mesh, base, model=model)
         force = strain * self.targets.get("E_l", 1.0) * 2 * np.pi * r0
-        load_stretch = qs.make_load(free, forces=_axial_cap_forces(mesh, force))
+        load_stretch = qs.make_load(free, forces=qs.axial_cap_forces(mesh, force))
 
         def measure_stretch(y, params):
             z = free.positions(y, load_stretch)[middle, 2]
@@ -316,20 +316,6 @@ class GasVesicleCase(_EquilibriumCase):
 
         self.experiments = [_Experiment(free, load_stretch, measure_stretch),
                             _Experiment(held, load_twist, measure_twist)]
-
-
-def _axial_cap_forces(mesh, force: float) -> np.ndarray:
-    """+-F along z on the cap groups, shared so that each cap's force centre lies on the
-    axis (least-norm correction of equal shares; equal shares on a relaxed mesh leave a
-    ~1e-3 r_c lever arm, a couple the free shell cannot balance)."""
-    f = np.zeros_like(mesh.vertices)
-    for name, sign in (("cap_top", 1.0), ("cap_bottom", -1.0)):
-        idx = mesh.groups[name]
-        a = np.vstack([np.ones(len(idx)), mesh.vertices[idx, :2].T])
-        w0 = np.full(len(idx), 1.0 / len(idx))
-        w = w0 - a.T @ np.linalg.solve(a @ a.T, a @ w0 - np.array([1.0, 0.0, 0.0]))
-        f[idx, 2] = sign * force * w
-    return f
 
 
 class DynamicShellCase:

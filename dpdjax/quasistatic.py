@@ -229,6 +229,25 @@ def edge_traction_forces(mesh: Mesh, group: str, traction) -> np.ndarray:
     return forces
 
 
+def axial_cap_forces(mesh: Mesh, force: float, top: str = "cap_top",
+                     bottom: str = "cap_bottom", axis: int = 2) -> np.ndarray:
+    """``[n, 3]`` forces +-F along coordinate ``axis`` on two vertex groups (GV pull, S74).
+
+    Shares are as equal as possible subject to each group's force centre lying on the
+    axis (least-norm correction of equal shares): equal shares on a relaxed mesh put the
+    centres ~1e-3 r_c off the axis, a couple that a free shell cannot balance.
+    """
+    f = np.zeros_like(mesh.vertices)
+    others = [k for k in range(3) if k != axis]
+    for name, sign in ((top, 1.0), (bottom, -1.0)):
+        idx = mesh.groups[name]
+        a = np.vstack([np.ones(len(idx)), mesh.vertices[idx][:, others].T])
+        w0 = np.full(len(idx), 1.0 / len(idx))
+        w = w0 - a.T @ np.linalg.solve(a @ a.T, a @ w0 - np.array([1.0, 0.0, 0.0]))
+        f[idx, axis] = sign * force * w
+    return f
+
+
 def rotation_displacements(positions, index, angle, axis=(0.0, 0.0, 1.0),
                            centre=(0.0, 0.0, 0.0)) -> np.ndarray:
     """``[n, 3]`` displacements that turn the vertices ``index`` rigidly by ``angle``.

@@ -48,6 +48,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from dpdjax.io.jsonable import jsonable  # noqa: E402
 from dpdjax import elastic, quasistatic as qs, units  # noqa: E402
 from dpdjax.membrane import MembraneModel, MembraneParams  # noqa: E402
 from dpdjax.mesh import icosphere  # noqa: E402
@@ -250,20 +251,12 @@ def run(quick: bool = False, out_dir="out/emb", plot: bool = True, parts=("stret
     if out_dir is not None:
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "emb_mechanics.json").write_text(json.dumps(_jsonable(res), indent=1))
+        (out / "emb_mechanics.json").write_text(json.dumps(jsonable(res), indent=1))
         if plot:
             _plot(out, res)
     return res
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    return obj
 
 
 def _plot(out, res):

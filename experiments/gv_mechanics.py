@@ -36,6 +36,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from dpdjax.io.jsonable import jsonable  # noqa: E402
 from dpdjax import elastic, quasistatic as qs, units  # noqa: E402
 from dpdjax.membrane import MembraneModel, MembraneParams  # noqa: E402
 from dpdjax.mesh import gas_vesicle  # noqa: E402
@@ -64,22 +65,6 @@ def constants(params: MembraneParams) -> dict:
         params.area_modulus, params.shear_modulus, params.longitudinal_shear,
         params.anisotropic_stiffness))
     return {"E_t": et, "E_l": el, "nu_lt": nu, "G": g}
-
-
-def axial_cap_forces(mesh, force: float) -> np.ndarray:
-    """+-F along z on the top/bottom cap, shared so that each cap's force centre lies on
-    the axis (x = y = 0): nearly equal shares, minimally corrected (least norm). Equal
-    shares on a relaxed mesh put the force centres ~1e-3 r_c off the axis, a net couple
-    the free shell cannot balance."""
-    f = np.zeros_like(mesh.vertices)
-    for name, sign in (("cap_top", 1.0), ("cap_bottom", -1.0)):
-        idx = mesh.groups[name]
-        xy = mesh.vertices[idx, :2]
-        a = np.vstack([np.ones(len(idx)), xy.T])           # sum w = 1, sum w x = sum w y = 0
-        w0 = np.full(len(idx), 1.0 / len(idx))
-        w = w0 - a.T @ np.linalg.solve(a @ a.T, a @ w0 - np.array([1.0, 0.0, 0.0]))
-        f[idx, 2] = sign * force * w
-    return f
 
 
 def _cylinder_strains(X, x, middle):
@@ -115,7 +100,7 @@ def run(quick: bool = False, out_dir="out/gv", plot: bool = True,
         rows = []
         for eps in strains:
             force = eps * c["E_l"] * 2 * math.pi * r0                      # S74 inverted
-            f = axial_cap_forces(mesh, force)
+            f = qs.axial_cap_forces(mesh, force)
             eq = qs.solve(free, params, qs.make_load(free, forces=f))
             ezz, epp = _cylinder_strains(X, eq.positions, middle)
             sigma = force / (2 * math.pi * r0)
@@ -163,7 +148,7 @@ def run(quick: bool = False, out_dir="out/gv", plot: bool = True,
     if out_dir is not None:
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "gv_mechanics.json").write_text(json.dumps(_jsonable(res), indent=1))
+        (out / "gv_mechanics.json").write_text(json.dumps(jsonable(res), indent=1))
         if plot:
             _plot(out, res, mesh, fields, params)
     return res
@@ -179,14 +164,6 @@ def _summary(rows, targets):
     return out
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    return obj
 
 
 def _plot(out, res, mesh, fields, params):

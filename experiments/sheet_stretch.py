@@ -38,6 +38,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from dpdjax.io.jsonable import jsonable  # noqa: E402
 from dpdjax import elastic, quasistatic as qs  # noqa: E402
 from dpdjax.membrane import MembraneModel, MembraneParams  # noqa: E402
 from dpdjax.mesh import sheet  # noqa: E402
@@ -163,20 +164,12 @@ def run(quick: bool = False, out_dir: str | pathlib.Path | None = "out/sheet",
     if out_dir is not None:
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "sheet_stretch.json").write_text(json.dumps(_jsonable(results), indent=1))
+        (out / "sheet_stretch.json").write_text(json.dumps(jsonable(results), indent=1))
         if plot:
             _plot(out, results, mesh, fields, strains)
     return results
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    return obj
 
 
 def _plot(out, results, mesh, fields, strains):

@@ -158,8 +158,9 @@ def run_fit(config_path, out=None, quiet=False) -> dict:
         summary["measured_at_fit"] = response(result.params)
         summary["targets"] = case.targets
         summary["continuum_moduli_of_targets"] = _continuum(raw, case)
+    from ..io.jsonable import jsonable
     (out_dir / "result.json").write_text(json.dumps(
-        {**summary, "history": result.history}, indent=2, default=_jsonable))
+        jsonable({**summary, "history": result.history}), indent=2))
     _plot(out_dir, settings["case"], result, case, response, start)
     if not quiet:
         print(f"{'converged' if result.converged else 'NOT converged'}: {result.message}")
@@ -187,14 +188,6 @@ def _continuum(raw, case):
         return fit_cases.sheet_moduli_for({"E_t": et, "E_l": case.targets["E_l"],
                                            "nu_lt": nu, "G": case.targets["G"]})
     return None
-
-
-def _jsonable(value):
-    try:
-        import numpy as np
-        return np.asarray(value).tolist()
-    except Exception:
-        return str(value)
 
 
 def _plot(out_dir, kind, result, case, response, start):
