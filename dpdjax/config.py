@@ -119,7 +119,7 @@ SCHEMA: dict[str, dict[str, _Field]] = {
         "shell": _f(str, _REQUIRED, SHELL_KINDS, "which shell sits in the box"),
         "box": _f("vec3", _REQUIRED, "positive", "box sides in r_c (Table S2: 25)"),
         "kT": _f(_NUMBER, 1.0, "positive", "k_BT_0 (energy unit)"),
-        "seed": _f(int, 0, "nonnegative", "seed of placement, velocities and noise"),
+        "seed": _f(int, 0, "seed", "seed of placement, velocities and noise"),
     },
     "shell": {
         "center": _f("vec3", None, None, "shell centre (default: box centre)"),
@@ -339,6 +339,9 @@ def _check_value(section: str, key: str, field: _Field, value):
         raise ConfigError(f"{where}: {value}; allowed: {key} > 0")
     if check == "nonnegative" and not value >= 0:
         raise ConfigError(f"{where}: {value}; allowed: {key} >= 0")
+    if check == "seed" and not 0 <= value < 2**32:
+        # the pair noise is keyed on a uint32 seed (dpdjax.dpd.noise)
+        raise ConfigError(f"{where}: {value}; allowed: 0 <= {key} < 2**32")
     if check == "positive_int" and not value >= 1:
         raise ConfigError(f"{where}: {value}; allowed: an integer >= 1")
     return value
@@ -435,7 +438,8 @@ def _shell_defaults(kind: str, shell: dict, base) -> dict:
         path = pathlib.Path(shell["mesh_file"])
         if not path.is_absolute() and base is not None:
             path = pathlib.Path(base) / path
-        shell["mesh_file"] = str(path)
+        # resolved, so a checkpoint's copy of the config finds the same file from anywhere
+        shell["mesh_file"] = str(path.resolve())
         _check_mesh_file(path)
     return shell
 

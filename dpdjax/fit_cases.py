@@ -99,7 +99,9 @@ class _EquilibriumCase:
 
     def _gradient_fn(self, experiment, names):
         """The compiled adjoint of one experiment (built once per set of names)."""
-        key = (id(experiment), tuple(sorted(names)))
+        # the targets enter the compiled loss as constants: part of the key, so changing
+        # them after a first evaluation compiles a new loss instead of reusing the old one
+        key = (id(experiment), tuple(sorted(names)), tuple(sorted(self.targets.items())))
         cache = self.__dict__.setdefault("_gradient_cache", {})
         if key not in cache:
             probe = experiment.measure(
@@ -352,6 +354,8 @@ class DynamicShellCase:
         self.n_steps, self.record_every = int(n_steps), int(record_every)
         self.checkpoint = bool(checkpoint)
         self.target = None if target is None else jnp.asarray(target)
+        # the target is an argument, not a trace-time constant: set_target() after a
+        # first evaluation takes effect
         self._loss_and_grad = jax.jit(jax.value_and_grad(self._loss))
         self._history = jax.jit(self.volume_history)
 
@@ -380,9 +384,9 @@ class DynamicShellCase:
         _, volumes = jax.lax.scan(outer, state, None, length=n_records)
         return volumes
 
-    def _loss(self, values):
+    def _loss(self, values, target):
         volumes = self.volume_history(values)
-        return jnp.mean((volumes / self.target - 1.0) ** 2)
+        return jnp.mean((volumes / target - 1.0) ** 2)
 
     def set_target(self, values: Mapping) -> None:
         """Generate the target history from known parameter values."""
@@ -393,5 +397,5 @@ class DynamicShellCase:
             raise ValueError("DynamicShellCase needs a target history: pass target= or "
                              "call set_target()")
         theta = {k: jnp.asarray(v, jnp.float64) for k, v in values.items()}
-        loss, grad = self._loss_and_grad(theta)
+        loss, grad = self._loss_and_grad(theta, self.target)
         return float(loss), {k: float(v) for k, v in grad.items()}

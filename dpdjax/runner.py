@@ -287,12 +287,13 @@ class CoupledRun:
         replay = self._replay_sim
         replay.stats.extra_capacity = self.sim.stats.extra_capacity
         box = self.box
+        dt = jnp.asarray(self.dt, state.positions.dtype)
         for _ in range(n_steps):
             before = np.asarray(state.positions)
-            try:
-                state, nbrs, _ = replay.run(state, nbrs, 1, params=params)
-            except RuntimeError:
-                pass
+            # the compiled step itself, not replay.run: run() raises on a non-finite
+            # state without returning it, and that state is what names the beads
+            state, nbrs = replay._chunk(state, nbrs, params, replay.species, dt,
+                                        n_steps=1)[:2]
             after = np.asarray(state.positions)
             moved = after - before
             moved = np.linalg.norm(moved - box * np.round(moved / box), axis=1)

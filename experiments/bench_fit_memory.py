@@ -38,13 +38,13 @@ def measure(n_steps: int, checkpoint: bool, repeats: int, level: int):
     case.target = jnp.ones(n_steps // record_every)
     theta = {"area_modulus": jnp.asarray(70.0)}
     grad_fn = jax.jit(jax.value_and_grad(case._loss))
-    compiled = grad_fn.lower(theta).compile()
+    compiled = grad_fn.lower(theta, case.target).compile()
     temp = compiled.memory_analysis().temp_size_in_bytes
-    jax.block_until_ready(compiled(theta))
+    jax.block_until_ready(compiled(theta, case.target))
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(theta))
+        jax.block_until_ready(compiled(theta, case.target))
         times.append(time.perf_counter() - t0)
     return record_every, temp, statistics.median(times)
 

@@ -24,7 +24,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     rows = []
     for name in args.cases:
-        summary = run_fit(CONFIGS[name], quiet=True)
+        summary = run_fit(CONFIGS[name], quiet=True, force=True)
         rows.append((name, summary))
         print(f"{name}: {json.dumps(summary['fitted'])} ({summary['message']})", flush=True)
     print("\n| case | parameter | start | fitted | reference | fitted/reference - 1 "

@@ -210,3 +210,26 @@ def test_gas_vesicle_gradient_matches_finite_differences():
         fd = _richardson(lambda p: case.value_and_grad(dict(start, **{key: p}))[0],
                          start[key], 1e-3)
         assert abs(grad[key] - fd) < 1e-6 * norm, (key, grad[key], fd)
+
+
+def test_fit_refuses_to_overwrite_without_force(tmp_path):
+    from dpdjax.commands.fit import FitConfigError, run_fit
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "result.json").write_text("{}")
+    config = tmp_path / "fit.toml"
+    config.write_text('[fit]\ncase = "dynamic"\nfree = ["area_modulus"]\n'
+                      f'out = "{tmp_path / "out"}"\n[start]\narea_modulus = 70.0\n')
+    with pytest.raises(FitConfigError, match="exists"):
+        run_fit(config)
+
+
+def test_dynamic_target_can_change_after_first_evaluation():
+    # The target is an argument of the compiled loss, not a constant baked in at the
+    # first trace: a new target gives the new loss (here: zero at the new truth).
+    case = _dynamic_case()
+    base_target = case.target
+    try:
+        case.set_target({"area_modulus": 80.0})
+        assert case.value_and_grad({"area_modulus": 80.0})[0] < 1e-28
+    finally:
+        case.target = base_target

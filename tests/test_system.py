@@ -99,6 +99,7 @@ def test_unwrap_gv_across_the_box_edge():
     (EMB + "\n[[load]]\ntype = 'pressure'\nschedule = 'ramp'\n", "load[0].a_end"),
     (EMB + "\n[bogus]\nx = 1\n", "unknown section [bogus]"),
     (EMB.replace("level = 3", "level = 2"), "shell: mesh too coarse"),
+    (EMB.replace('shell = "emb"', 'shell = "emb"\nseed = 4294967296'), "system.seed"),
 ])
 def test_config_errors_name_the_field(text, field):
     with pytest.raises(ConfigError) as err:

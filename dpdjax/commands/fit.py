@@ -74,6 +74,9 @@ def load_fit_config(path) -> dict:
                 and all(isinstance(v, (int, float)) for v in pair) and pair[0] < pair[1]):
             raise FitConfigError(f"{path}: bounds.{name} must be [low, high] with low < high, "
                                  f"got {pair!r}")
+        if fit.get("log_space", True) and pair[1] <= 0:
+            raise FitConfigError(f"{path}: bounds.{name} = {pair}: a log-space parameter "
+                                 "needs high > 0")
     missing = [n for n in free if n not in raw.get("start", {})]
     if missing:
         raise FitConfigError(f"{path}: start values missing for free parameter(s) {missing}")
@@ -100,12 +103,12 @@ def build_case(raw: dict):
         if needed <= set(targets):
             elastic.check_stability(targets["E_t"], targets["E_l"], targets["nu_lt"],
                                     targets["G"])
-        case = fit_cases.SheetCase(targets, base, **options)
+        case = _construct(fit_cases.SheetCase, options, targets, base)
         return case, case.measure
     if kind == "nonlinear":
         strains = options.pop("strains", [0.02, 0.05, 0.1, 0.15])
         truth = base._replace(**targets)      # targets: the known a3, a4 (and moduli)
-        reference = fit_cases.NonlinearSheetCase(truth, strains, **options)
+        reference = _construct(fit_cases.NonlinearSheetCase, options, truth, strains)
         case = fit_cases.NonlinearSheetCase(base, strains, **options,
                                             targets=reference.measure({}))
         return case, case.measure
@@ -121,14 +124,25 @@ def build_case(raw: dict):
             units.GVInputs().young_l_3d * units.GVInputs().thickness * units.GV_UNITS.f_scale,
             "N/m")
         targets = {"E_l": el, "G": table["longitudinal_shear"].model, **targets}
-        case = fit_cases.GasVesicleCase(targets, base, **options)
+        case = _construct(fit_cases.GasVesicleCase, options, targets, base)
         return case, case.measure
-    case = fit_cases.DynamicShellCase(base, **options)
+    case = _construct(fit_cases.DynamicShellCase, options, base)
     case.set_target(targets)
     return case, lambda values: {"volume": case._history(values)}
 
 
-def run_fit(config_path, out=None, quiet=False) -> dict:
+def _construct(cls, options, *args):
+    """``cls(*args, **options)`` with an unknown [case] key reported as a config error."""
+    import inspect
+    allowed = [n for n in inspect.signature(cls).parameters if n not in ("targets", "base")]
+    unknown = set(options) - set(allowed)
+    if unknown:
+        raise FitConfigError(f"unknown key(s) case.{sorted(unknown)} for {cls.__name__}; "
+                             f"allowed: {allowed}")
+    return cls(*args, **options)
+
+
+def run_fit(config_path, out=None, quiet=False, force=False) -> dict:
     import jax
     # Equilibria are solved to ~1e-9 of the load and gradients checked at 1e-6:
     # fitting runs in float64.
@@ -138,6 +152,11 @@ def run_fit(config_path, out=None, quiet=False) -> dict:
     raw = load_fit_config(config_path)
     settings = raw["fit"]
     out_dir = pathlib.Path(out or settings.get("out", "out/fit"))
+    existing = [p for p in (out_dir / n for n in ("result.json", "best.json", "fit.png"))
+                if p.exists()]
+    if existing and not force:
+        raise FitConfigError(f"output: {existing[0]} exists; allowed: a new --out, or "
+                             "--force to overwrite")
     out_dir.mkdir(parents=True, exist_ok=True)
     case, response = build_case(raw)
     free = settings["free"]
@@ -229,4 +248,6 @@ def add_fit_parser(subparsers) -> None:
     p.add_argument("config", help="fit config (TOML)")
     p.add_argument("--out", default=None, help="output folder (default: fit.out of the config)")
     p.add_argument("--quiet", action="store_true", help="no per-iteration progress")
-    p.set_defaults(func=lambda args: (run_fit(args.config, args.out, args.quiet), 0)[1])
+    p.add_argument("--force", action="store_true", help="overwrite an earlier result")
+    p.set_defaults(func=lambda args: (run_fit(args.config, args.out, args.quiet,
+                                              args.force), 0)[1])

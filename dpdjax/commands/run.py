@@ -112,16 +112,21 @@ def plot_observables(h5_path, png_path) -> pathlib.Path:
     return pathlib.Path(png_path)
 
 
-def _same_system(a, b) -> bool:
+def _same_system(saved_json: str, config) -> bool:
+    """Whether a checkpoint's config (its resolved JSON) describes ``config``'s system.
+
+    Compared on the resolved JSON, not by re-parsing the saved TOML, so relative paths
+    need not resolve from the current folder; the dtype must match too (a restart in
+    another precision would not continue the same trajectory)."""
     import json
 
-    ja, jb = json.loads(a.to_json()), json.loads(b.to_json())
+    ja, jb = json.loads(saved_json), json.loads(config.to_json())
     keys = ("system", "shell", "fluid", "dpd", "load")
-    return all(ja[k] == jb[k] for k in keys)
+    return all(ja[k] == jb[k] for k in keys) and ja["run"]["dtype"] == jb["run"]["dtype"]
 
 
 def run_command(args) -> int:
-    from dpdjax.config import load_config, parse_config
+    from dpdjax.config import load_config
     from dpdjax.io.hdf5 import OutputError
 
     config = load_config(args.config)
@@ -134,11 +139,11 @@ def run_command(args) -> int:
         from dpdjax.io import read_checkpoint
 
         checkpoint_data = read_checkpoint(args.restart)
-        if not _same_system(parse_config(checkpoint_data["config"]), config):
+        if not _same_system(checkpoint_data["config_json"], config):
             raise ValueError(f"restart: {args.restart} was written for a different system; "
                              "allowed: the config it was written with (only [run] and "
-                             "[output] may change)")
-    for key in ("h5", "checkpoint"):
+                             "[output] may change, run.dtype excepted)")
+    for key in [k for k in paths if k != "checkpoint"] + ["checkpoint"]:
         if paths[key].exists() and not args.force and not (
                 key == "checkpoint" and args.restart and
                 pathlib.Path(args.restart).resolve() == paths[key].resolve()):

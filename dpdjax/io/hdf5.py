@@ -211,6 +211,7 @@ def read_checkpoint(path) -> dict:
         for k in ("step", "seed", "extra_capacity"):
             out[k] = int(f.attrs[k])
         out["config"] = f.attrs["config"]
+        out["config_json"] = f.attrs["config_json"]
     return out
 
 
