@@ -54,51 +54,6 @@ def _penalties_closed(x, ref, p):
     return cf.area_penalty_forces(x, ref, p) + cf.volume_penalty_forces(x, ref, p)
 
 
-def pair_triangles(triangles, dihedrals):
-    """Triangle one ``(x1, x2, x3)`` and two ``(x4, x1, x3)`` of every pair, ``[d]`` each.
-
-    Host-side, vectorised: every cyclic rotation of every triangle is encoded as one
-    integer key and the pairs' vertex triples are looked up by binary search.
-    """
-    tri = np.asarray(triangles, dtype=np.int64)
-    dih = np.asarray(dihedrals, dtype=np.int64)
-    n = int(max(tri.max(), dih.max())) + 1
-    encode = lambda t: (t[..., 0] * n + t[..., 1]) * n + t[..., 2]
-    rotations = np.stack([tri, tri[:, [1, 2, 0]], tri[:, [2, 0, 1]]])          # [3, t, 3]
-    keys = encode(rotations).reshape(-1)
-    owner = np.tile(np.arange(len(tri)), 3)
-    order = np.argsort(keys)
-    def find(triples):
-        pos = np.searchsorted(keys[order], encode(triples))
-        assert np.array_equal(keys[order][pos], encode(triples)), "pair without its triangle"
-        return jnp.asarray(owner[order][pos].astype(np.int32))
-    return find(dih[:, [0, 1, 2]]), find(dih[:, [3, 0, 2]])
-
-
-def kantor_energy_per_triangle(positions, ref, params, one, two):
-    """S33 as :func:`dpdjax.membrane.kantor_energy`, arranged for a cheaper autodiff.
-
-    A demonstration of what makes ``-jax.grad`` of the bending energy as fast as the
-    closed form on CPU: (1) the normals are computed once per *triangle* and gathered by
-    the pairs (``one``, ``two`` from :func:`pair_triangles`) instead of twice per pair
-    from four gathered vertices; (2) no cross product per pair: with
-    ``zeta = xi_13 x xi_14``, ``(xi x zeta) . xi_13 = |xi_13|^2 xi . xi_14``, so
-    ``sin(theta) = |xi_13| xi . xi_14 / (|xi||zeta|)``. The backward pass of XLA:CPU's
-    cross product (slices, pads, concatenates) is what made the plain form slow.
-    """
-    x1, x2, x3 = (positions[ref.triangles[:, k]] for k in range(3))
-    normal = jnp.cross(x2 - x1, x3 - x1)
-    inv_norm = jax.lax.rsqrt(jnp.sum(normal * normal, axis=-1))
-    xi, zeta = normal[one], normal[two]
-    y1, y3, y4 = (positions[ref.dihedrals[:, k]] for k in (0, 2, 3))
-    edge = y3 - y1
-    inv = inv_norm[one] * inv_norm[two]
-    cos_t = jnp.sum(xi * zeta, axis=-1) * inv
-    sin_t = jnp.sqrt(jnp.sum(edge * edge, axis=-1)) * jnp.sum(xi * (y4 - y1), axis=-1) * inv
-    return params.bending * jnp.sum(
-        1.0 - cos_t * ref.cos_spontaneous - sin_t * ref.sin_spontaneous)
-
-
 TERMS = {
     # name: (autodiff force, closed-form force)
     "lim (S9)": (_grad_force(mb.lim_energy), jax.jit(cf.lim_forces)),
@@ -172,11 +127,7 @@ def main():
     print("|---|---|---|---|---|---|---|")
     for kind in args.meshes:
         mesh, ref64, x64 = _case(kind)
-        one, two = pair_triangles(ref64.triangles, ref64.dihedrals)
         terms = dict(TERMS)
-        terms["kantor, per-triangle normals (demo)"] = (
-            jax.jit(lambda x, r, p: -jax.grad(kantor_energy_per_triangle)(x, r, p, one, two)),
-            TERMS["kantor (S33)"][1])
         for dtype_name in args.dtypes:
             dtype = jnp.dtype(dtype_name)
             ref, params = _cast(ref64, dtype), _cast(PARAMS, dtype)
@@ -185,8 +136,7 @@ def main():
                 f_auto, f_closed = auto_fn(x, ref, params), closed_fn(x, ref, params)
                 assert f_auto.dtype == dtype and f_closed.dtype == dtype, (
                     f_auto.dtype, f_closed.dtype)
-                plain_auto = TERMS.get(term, TERMS["kantor (S33)"])[0]   # demo: same energy
-                exact = plain_auto(jnp.asarray(x64), ref64, PARAMS)
+                exact = TERMS[term][0](jnp.asarray(x64), ref64, PARAMS)
                 errors = [float(jnp.linalg.norm(f - exact) / jnp.linalg.norm(exact))
                           for f in (f_auto, f_closed)]
                 assert max(errors) < (1e-2 if dtype == jnp.float32 else 1e-9), (term, errors)
