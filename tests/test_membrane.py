@@ -258,6 +258,10 @@ def test_bad_model_rejected():
         mb.MembraneModel(elasticity="neo-hookean")
     with pytest.raises(ValueError, match="tips"):
         mb.reference_geometry(_meshes()["sheet"], axis="tips")
+    mesh, ref = _setup("sheet")
+    with pytest.raises(ValueError, match="closed mesh"):
+        mb.membrane_energy(jnp.asarray(mesh.vertices), ref, PARAMS,
+                           mb.MembraneModel(volume_penalty=True))
 
 
 @pytest.mark.parametrize("kind", ["emb", "gv", "sheet"])

@@ -62,6 +62,9 @@ def energy_terms(positions, ref: Reference, params: MembraneParams,
     if model.area_penalty:
         terms["area_penalty"] = area_penalty(positions, ref, params)
     if model.volume_penalty:
+        if not ref.closed:
+            raise ValueError("MembraneModel.volume_penalty needs a closed mesh (V0 of an "
+                             "open one is 0); allowed: volume_penalty=False for sheets")
         terms["volume_penalty"] = volume_penalty(positions, ref, params)
     return terms
 

@@ -70,6 +70,8 @@ class Reference:
       constant_axis: ``[3]`` the anisotropy axis when ``axis_vertices`` is None.
       axis_vertices: static ``(bottom, top)`` vertex indices whose difference is the
         anisotropy axis m* (the GV cone tips, S55), or None for ``constant_axis``.
+      closed: static; whether the reference mesh encloses a volume (the volume penalty
+        needs one).
     """
 
     triangles: jax.Array
@@ -87,11 +89,13 @@ class Reference:
     total_volume: jax.Array
     constant_axis: jax.Array
     axis_vertices: tuple[int, int] | None = None
+    closed: bool = True
 
 
-_ARRAY_FIELDS = [f.name for f in dataclasses.fields(Reference) if f.name != "axis_vertices"]
+_META_FIELDS = ["axis_vertices", "closed"]
+_ARRAY_FIELDS = [f.name for f in dataclasses.fields(Reference) if f.name not in _META_FIELDS]
 jax.tree_util.register_dataclass(Reference, data_fields=_ARRAY_FIELDS,
-                                 meta_fields=["axis_vertices"])
+                                 meta_fields=_META_FIELDS)
 
 
 def triangle_edges(positions, triangles):
@@ -175,4 +179,5 @@ def reference_geometry(mesh: Mesh, *, spontaneous_angle: float | None = None,
         cos_spontaneous=jnp.asarray(cos_t), sin_spontaneous=jnp.asarray(sin_t),
         total_area=jnp.asarray(area.sum()),
         total_volume=jnp.asarray(mesh.signed_volume() if mesh.closed else 0.0),
-        constant_axis=jnp.asarray(constant_axis), axis_vertices=axis_vertices)
+        constant_axis=jnp.asarray(constant_axis), axis_vertices=axis_vertices,
+        closed=bool(mesh.closed))
