@@ -17,7 +17,8 @@ Layout (every section and key is listed in `SCHEMA`; see ``configs/*.toml``)::
     [dpd]     kernel_power; [dpd.conservative] / [dpd.dissipative]: "a_b" keys, e.g.
               water_shell = 100.0 (either order; every present pair defaults below)
     [run]     steps, dt, dtype, chunk_steps, sample_every, frame_every, checkpoint_every,
-              leak_every
+              leak_every, equilibrate_steps, equilibrate_dt (fluid relaxation around the
+              fixed shell before step 0, `dpdjax.runner.CoupledRun.relax_fluid`)
     [output]  path (HDF5; the XDMF and the plot sit beside it), plot
     [[load]]  protocol terms, see `dpdjax.protocols` (type = "pressure", "tweezers",
               "torsion", "force")
@@ -74,6 +75,7 @@ __all__ = [
     "SCHEMA",
     "DEFAULT_CONSERVATIVE",
     "DEFAULT_DISSIPATIVE",
+    "DEFAULT_KERNEL_POWER",
     "load_config",
     "parse_config",
     "SHELL_KINDS",
@@ -93,7 +95,11 @@ DEFAULT_CONSERVATIVE = {
 }
 DEFAULT_DISSIPATIVE = {
     ("water", "water"): 4.5, ("gas", "gas"): 0.45, ("gas", "water"): 0.45,
-    ("shell", "water"): 20.0, ("gas", "shell"): 0.45, ("shell", "shell"): 0.0,
+    ("shell", "water"): 50.0, ("gas", "shell"): 0.45, ("shell", "shell"): 0.0,
+}
+DEFAULT_KERNEL_POWER = {
+    ("water", "water"): 1.0, ("gas", "gas"): 1.0, ("gas", "water"): 1.0,
+    ("shell", "water"): 0.25, ("gas", "shell"): 0.25, ("shell", "shell"): 1.0,
 }
 
 _REQUIRED = object()
@@ -147,7 +153,8 @@ SCHEMA: dict[str, dict[str, _Field]] = {
                         "no fluid bead closer than this to a shell vertex at build time"),
     },
     "dpd": {
-        "kernel_power": _f(_NUMBER, 1.0, "positive", "k of S80"),
+        "kernel_power": _f("pairs", None, None,
+                           "k of S80: a number (every pair) or a table of 'a_b' keys"),
         "conservative": _f(dict, None, None, "a_ab by 'a_b' key"),
         "dissipative": _f(dict, None, None, "gamma_ab by 'a_b' key"),
         "skin": _f(_NUMBER, 0.3, "nonnegative", "neighbor-list skin"),
@@ -161,6 +168,9 @@ SCHEMA: dict[str, dict[str, _Field]] = {
         "frame_every": _f(int, 1000, "positive_int", "trajectory frame interval"),
         "checkpoint_every": _f(int, 10000, "positive_int", "checkpoint interval"),
         "leak_every": _f(int, 1000, "positive_int", "leak count interval"),
+        "equilibrate_steps": _f(int, 400, "nonnegative",
+                                "fluid relaxation around the fixed shell before the run"),
+        "equilibrate_dt": _f(_NUMBER, 0.005, "positive", "time step of that relaxation"),
     },
     "output": {
         "path": _f(str, "out/run.h5", None, "HDF5 output file"),
@@ -210,6 +220,7 @@ class Config:
         for the species present.
       species: tuple of species names present (``water`` first, then gas, shell).
       source: the TOML text.
+      kernel_power: ``{(name_a, name_b): k}`` S80 kernel power of every present pair.
     """
 
     system: Mapping[str, Any]
@@ -223,15 +234,18 @@ class Config:
     dissipative: Mapping[tuple[str, str], float]
     species: tuple[str, ...]
     source: str = ""
+    kernel_power: Mapping[tuple[str, str], float] = dataclasses.field(default_factory=dict)
 
     def to_json(self) -> str:
         """Everything (defaults filled in) as JSON, for HDF5 attributes."""
         data = {k: dict(getattr(self, k)) for k in ("system", "shell", "fluid", "run",
                                                      "output")}
         data["dpd"] = {k: v for k, v in self.dpd.items()
-                       if k not in ("conservative", "dissipative")}
+                       if k not in ("conservative", "dissipative", "kernel_power")}
         data["dpd"]["conservative"] = {f"{a}_{b}": v for (a, b), v in self.conservative.items()}
         data["dpd"]["dissipative"] = {f"{a}_{b}": v for (a, b), v in self.dissipative.items()}
+        data["dpd"]["kernel_power"] = {f"{a}_{b}": v
+                                       for (a, b), v in self.kernel_power.items()}
         data["load"] = [dict(x) for x in self.loads]
         return json.dumps(data, default=list)
 
@@ -290,10 +304,17 @@ def parse_config(text: str, base: pathlib.Path | None = None) -> Config:
                                DEFAULT_CONSERVATIVE, species, signed=True)
     dissipative = _pair_table("dpd.dissipative", sections["dpd"]["dissipative"],
                               DEFAULT_DISSIPATIVE, species, signed=False)
+    given_k = sections["dpd"]["kernel_power"]
+    if isinstance(given_k, float):   # one number: every pair
+        given_k = {f"{a}_{b}": given_k for (a, b) in
+                   _pair_table("dpd.kernel_power", None, DEFAULT_KERNEL_POWER, species,
+                               signed=False)}
+    kernel_power = _pair_table("dpd.kernel_power", given_k, DEFAULT_KERNEL_POWER, species,
+                               signed=False, positive=True)
     loads = _check_loads(raw.get("load", []), kind, sections)
     return Config(sections["system"], sections["shell"], sections["fluid"], sections["dpd"],
                   sections["run"], sections["output"], loads, conservative, dissipative,
-                  species, text)
+                  species, text, kernel_power)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -302,6 +323,8 @@ def _type_name(kind) -> str:
         return "a list of 3 numbers"
     if kind == "list":
         return "a list of strings"
+    if kind == "pairs":
+        return "a number or a table of 'a_b' keys"
     if kind is _NUMBER:
         return "a number"
     return {int: "an integer", str: "a string", bool: "true or false",
@@ -323,6 +346,14 @@ def _check_value(section: str, key: str, field: _Field, value):
         if not (isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)):
             raise ConfigError(f"{where}: {value!r}; allowed: {_type_name(kind)}")
         return tuple(value)
+    if kind == "pairs":
+        if isinstance(value, dict):
+            return dict(value)     # keys and values are checked by _pair_table
+        if isinstance(value, bool) or not isinstance(value, _NUMBER):
+            raise ConfigError(f"{where}: {value!r}; allowed: {_type_name(kind)}")
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{where}: {value}; allowed: {key} > 0")
+        return float(value)
     if isinstance(value, bool) and kind is not bool:
         raise ConfigError(f"{where}: {value!r}; allowed: {_type_name(kind)}")
     if not isinstance(value, kind):
@@ -516,7 +547,8 @@ def _check_shell_fits(kind: str, sections: Mapping) -> None:
                 f"= {need:g}")
 
 
-def _pair_table(where: str, given, defaults, species, signed: bool) -> dict:
+def _pair_table(where: str, given, defaults, species, signed: bool,
+                positive: bool = False) -> dict:
     table = {}
     present = [(a, b) for i, a in enumerate(species) for b in species[i:]]
     for a, b in present:
@@ -533,6 +565,8 @@ def _pair_table(where: str, given, defaults, species, signed: bool) -> dict:
             if isinstance(value, bool) or not isinstance(value, _NUMBER) or not math.isfinite(
                     value):
                 raise ConfigError(f"{where}.{key}: {value!r}; allowed: a finite number")
+            if positive and not value > 0:
+                raise ConfigError(f"{where}.{key}: {value}; allowed: k > 0")
             if not signed and value < 0:
                 raise ConfigError(f"{where}.{key}: {value}; allowed: gamma >= 0")
             table[pair] = float(value)

@@ -45,6 +45,9 @@ __all__ = ["BlowUp", "CoupledRun", "RunResult", "MAX_STEP_DISPLACEMENT"]
 # A bead that moves more than r_c in one step has jumped over its neighbours' whole
 # interaction range: the run is no longer resolving the dynamics (issue 5).
 MAX_STEP_DISPLACEMENT = 1.0
+# Mass of a shell vertex while the fluid is relaxed around the fixed shell (`relax_fluid`):
+# pair forces of O(100) move it by ~1e-10 r_c over the relaxation, and it is put back.
+RELAX_SHELL_MASS = 1e12
 # Water beads tested by the leak count, relative to the number inside the padded
 # bounding box at the start (fluctuations and moderate shape changes).
 LEAK_CAPACITY_FACTOR = 2.0
@@ -76,6 +79,13 @@ def _cast(tree, dtype):
         return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
 
     return jax.tree_util.tree_map(cast, tree)
+
+
+@dataclasses.dataclass
+class _Positions:
+    """Stand-in state for `CoupledRun.leak_count` on bare positions."""
+
+    positions: jax.Array
 
 
 class CoupledRun:
@@ -201,11 +211,78 @@ class CoupledRun:
             self.sim.params, jnp.asarray(step, jnp.int32)))
 
     def start(self, positions, velocities):
-        """``(state, nbrs)`` from initial arrays (seed from the config)."""
+        """``(state, nbrs)`` from initial arrays (seed from the config).
+
+        With ``run.equilibrate_steps > 0`` the fluid positions are first relaxed around
+        the fixed shell (`relax_fluid`); the velocities are kept.
+        """
+        if self.config.run["equilibrate_steps"] > 0:
+            positions = self.relax_fluid(positions)
         x = jnp.asarray(positions, self.dtype)
         v = jnp.asarray(velocities, self.dtype)
         self._set_leak_capacity(np.asarray(positions))
         return self.sim.init(x, v, seed=self.config.system["seed"])
+
+    def relax_fluid(self, positions, steps: int | None = None, dt: float | None = None):
+        """Fluid positions relaxed from the lattice start, the shell held fixed (host).
+
+        The builder places the fluid on a thinned lattice, whose potential energy is below
+        the liquid's: started there at k_BT the fluid melts, turns ~15 % of its kinetic
+        energy into potential energy, and at dt = 1e-4 the thermostat needs ~1 tau (1e4
+        steps) to give it back (measured on the 25^3 EMB: T = 0.97 -> 0.81 by step 1,300).
+        The configurational equilibrium does not depend on the masses, so the relaxation
+        runs DPD (Eqs. 1-3, S79-S84) with unit-mass fluid beads at the fluid's own time
+        step (``run.equilibrate_dt``, default 0.005) for ``run.equilibrate_steps`` steps,
+        shell vertices at rest with mass `RELAX_SHELL_MASS` (a fixed wall; no membrane
+        force is needed), and the light gas beads' friction no longer limiting dt. The
+        shell rows are returned exactly as given; the caller keeps its velocities, which
+        are independent of the positions in equilibrium.
+
+        Raises:
+          RuntimeError: the relaxation blew up, or moved a fluid bead across the shell
+            (leak count > 0): nothing would be left of the start.
+        """
+        from dpdjax.dpd.neighbors import NeighborSettings
+        from dpdjax.dpd.run import DPDSimulation
+
+        run = self.config.run
+        steps = int(run["equilibrate_steps"] if steps is None else steps)
+        dt = float(run["equilibrate_dt"] if dt is None else dt)
+        system = self.system
+        positions = np.asarray(positions)
+        mass = np.ones(system.params.n_species)
+        is_shell = np.zeros(system.n_beads, bool)
+        if system.shell is not None:
+            mass[system.species_id("shell")] = RELAX_SHELL_MASS
+            is_shell = system.species == system.species_id("shell")
+        params = dataclasses.replace(system.params,
+                                     mass=jnp.asarray(mass, system.params.mass.dtype))
+        chunk = min(self.chunk_steps, steps)
+        sim = DPDSimulation(params, system.box, system.species, dt=dt,
+                            neighbor_settings=NeighborSettings(skin=self.config.dpd["skin"]),
+                            chunk_steps=chunk)
+        rng = np.random.default_rng(self.config.system["seed"] + 7919)
+        kT = float(self.config.system["kT"])
+        v = rng.normal(scale=np.sqrt(kT), size=positions.shape)
+        v[is_shell] = 0.0
+        v[~is_shell] -= v[~is_shell].mean(0)
+        state, nbrs = sim.init(jnp.asarray(positions, self.dtype), jnp.asarray(v, self.dtype),
+                               seed=self.config.system["seed"] + 7919)
+        state, nbrs, _ = sim.run(state, nbrs, (steps // chunk) * chunk)
+        relaxed = np.asarray(state.positions).copy()
+        relaxed[is_shell] = positions[is_shell]
+        self.relax_stats = {"steps": (steps // chunk) * chunk, "dt": dt,
+                            "max_move": float(sim.last_max_move)}
+        if system.shell is not None:
+            self._set_leak_capacity(relaxed)
+            counts = self.leak_count(_Positions(jnp.asarray(relaxed, self.dtype)))
+            self.relax_stats.update({k: w for k, w in counts.items() if k != "leaked"})
+            if counts["gas_outside"] or counts["water_inside"]:
+                raise RuntimeError(f"relax_fluid: {counts['gas_outside']} gas beads outside "
+                                   f"and {counts['water_inside']} water beads inside the "
+                                   "shell after the relaxation; allowed: none (lower "
+                                   "run.equilibrate_dt)")
+        return relaxed
 
     def _set_leak_capacity(self, positions):
         if self.nv == 0:

@@ -376,7 +376,7 @@ def build_system(config: Config) -> tuple[System, np.ndarray, np.ndarray]:
         masses["gas"] = fluid["gas_mass_density"] / fluid["gas_density"]
         masses["shell"] = shell.vertex_mass
     params = make_parameters(masses, dict(config.conservative), dict(config.dissipative),
-                             kT=sysc["kT"], kernel_power=config.dpd["kernel_power"])
+                             kT=sysc["kT"], kernel_power=dict(config.kernel_power))
 
     def sites_for(density):
         sites = _lattice(box, LATTICE_OVERFILL * density)

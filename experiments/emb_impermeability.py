@@ -3,12 +3,17 @@
 The Table S3 EMB (level-4 icosphere, 2,562 vertices) in a 25^3 box of DPD water (Table
 S2), gas inside, 20,000 steps at dt = 1e-4 (Table S2); the leak count (gas beads
 outside, water beads inside, by winding number) every ``--leak-every`` steps.
-Writes ``out/emb_impermeability.json`` (leaks, throughput, extrapolated time for the
-full run) and the usual HDF5/XDMF output under ``out/``.
+Before step 0 the fluid is relaxed around the fixed shell (``run.equilibrate_steps``,
+`dpdjax.runner.CoupledRun.relax_fluid`); the leak count is also taken after it.
+Writes ``out/emb_impermeability.json`` (leaks, temperature, volume and pressure series,
+throughput, extrapolated time for the full run). A checkpoint
+(``out/emb_impermeability.ckpt.h5``) and the partial JSON (``.partial.json``) are
+written at every leak check, so ``--resume`` continues a run that was cut off.
 
 Usage::
 
     python experiments/emb_impermeability.py              # the full 20,000 steps
+    python experiments/emb_impermeability.py --resume     # continue a cut-off run
     python experiments/emb_impermeability.py --steps 500  # measure throughput, extrapolate
 
 On 2 shared CPU cores the full run takes hours (see the JSON's ``extrapolated_s``); on
@@ -26,11 +31,20 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from dpdjax import io  # noqa: E402
 from dpdjax.config import load_config  # noqa: E402
 from dpdjax.runner import CoupledRun  # noqa: E402
 from dpdjax.system import build_system  # noqa: E402
 
 FULL_STEPS = 20_000
+
+
+def _system_json(text: str) -> dict:
+    """A config's JSON without the run length (a resumed run may be longer)."""
+    data = json.loads(text)
+    for key in ("steps", "checkpoint_every", "frame_every"):
+        data["run"].pop(key, None)
+    return data
 
 
 def main(argv=None) -> int:
@@ -41,44 +55,65 @@ def main(argv=None) -> int:
     parser.add_argument("--leak-every", type=int, default=1000)
     parser.add_argument("--dtype", default=None, choices=["float32", "float64"])
     parser.add_argument("--out", default="out/emb_impermeability.json")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue from the checkpoint and partial JSON beside --out")
     args = parser.parse_args(argv)
     config = load_config(args.config)
     leak_every = min(args.leak_every, args.steps)
     run_values = {"steps": args.steps, "leak_every": leak_every,
-                  "checkpoint_every": args.steps, "frame_every": args.steps}
+                  "checkpoint_every": leak_every, "frame_every": args.steps}
     if args.dtype:
         run_values["dtype"] = args.dtype
     config = config.replace_run(**run_values)
+    partial = pathlib.Path(args.out).with_suffix(".partial.json")
+    ckpt_path = pathlib.Path(args.out).with_suffix(".ckpt.h5")
+    partial.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     system, x, v = build_system(config)
     build_s = time.perf_counter() - t0
     run = CoupledRun(system)
-    state, nbrs = run.start(x, v)
-    leaks = [dict(step=0, **{k: w for k, w in run.leak_count(state).items() if k != "leaked"})]
-    print(f"built {system.counts()} in {build_s:.1f} s; leaks at start: {leaks[0]}",
-          flush=True)
-
-    series = {"step": [], "temperature": [], "volume": [], "pressure_water": []}
-    partial = pathlib.Path(args.out).with_suffix(".partial.json")
-    partial.parent.mkdir(parents=True, exist_ok=True)
+    series = {"step": [], "temperature": [], "temperature_water": [], "temperature_gas": [],
+              "temperature_shell": [], "volume": [], "pressure_water": []}
+    if args.resume:
+        saved = io.read_checkpoint(ckpt_path)
+        if _system_json(saved["config_json"]) != _system_json(config.to_json()):
+            raise SystemExit(f"resume: {ckpt_path} was written for another config")
+        state, nbrs = run.restore(saved)
+        done = json.loads(partial.read_text())
+        leaks, series, relax = done["leaks"], done["series"], done.get("relax")
+        keep = [i for i, s_ in enumerate(series["step"]) if s_ <= int(state.step)]
+        series = {k: [w[i] for i in keep] for k, w in series.items()}
+        leaks = [r for r in leaks if r["step"] <= int(state.step)]
+        print(f"resumed at step {int(state.step)} from {ckpt_path}", flush=True)
+    else:
+        t_relax = time.perf_counter()
+        state, nbrs = run.start(x, v)
+        relax = dict(getattr(run, "relax_stats", {}), wall_s=time.perf_counter() - t_relax)
+        leaks = [dict(step=0, **{k: w for k, w in run.leak_count(state).items()
+                                 if k != "leaked"})]
+        print(f"built {system.counts()} in {build_s:.1f} s; relaxation {relax}; "
+              f"leaks at start: {leaks[0]}", flush=True)
 
     class Leaks:
         def append_observables(self, obs):
             for key in series:
-                series[key].append(float(obs[key][-1]))
+                if key in obs:
+                    series[key].append(float(obs[key][-1]))
 
         def append_leaks(self, step, counts):
             row = dict(step=step, **{k: w for k, w in counts.items() if k != "leaked"})
             leaks.append(row)
             print(f"step {step}: {row}", flush=True)
             # a cut-off run keeps what it measured so far
-            partial.write_text(json.dumps({"leaks": leaks, "series": series}))
+            partial.write_text(json.dumps({"leaks": leaks, "series": series,
+                                           "relax": relax}))
 
         def write_frame(self, *_):
             pass
 
     t1 = time.perf_counter()
-    result = run.advance(state, nbrs, args.steps, writer=Leaks(),
+    result = run.advance(state, nbrs, args.steps - int(state.step), writer=Leaks(),
+                         checkpoint=lambda s_, n_: io.write_checkpoint(ckpt_path, run, s_, n_),
                          progress=lambda p: print(
                              f"step {p['step']}  {p['steps_per_second']:.2f} steps/s  "
                              f"T = {p['temperature']:.3f}  V = {p['volume']:.3f}",
@@ -92,6 +127,7 @@ def main(argv=None) -> int:
         "steps_per_second": rate, "particle_steps_per_second": rate * system.n_beads,
         "extrapolated_s": FULL_STEPS / rate if rate == rate else None,
         "neighbor_rebuilds": getattr(run.sim.stats, "rebuilds", None),
+        "relaxation": relax, "resumed": args.resume,
         "leaks": leaks, "max_leaked": max(r["gas_outside"] + r["water_inside"] for r in leaks),
         "device": str(jax.devices()[0]),
         "series": series,

@@ -84,7 +84,8 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from dpdjax import mesh as meshlib  # noqa: E402
-from dpdjax.config import DEFAULT_CONSERVATIVE, DEFAULT_DISSIPATIVE  # noqa: E402
+from dpdjax.config import (DEFAULT_CONSERVATIVE, DEFAULT_DISSIPATIVE,  # noqa: E402
+                           DEFAULT_KERNEL_POWER)
 from dpdjax.dpd import make_parameters  # noqa: E402
 from dpdjax.dpd.run import DPDSimulation  # noqa: E402
 from dpdjax.observables import block_average  # noqa: E402
@@ -96,6 +97,8 @@ A_WW = DEFAULT_CONSERVATIVE[("water", "water")]
 GAMMA_WW = DEFAULT_DISSIPATIVE[("water", "water")]
 A_WS = DEFAULT_CONSERVATIVE[("shell", "water")]
 GAMMA_WS = DEFAULT_DISSIPATIVE[("shell", "water")]
+K_WW = DEFAULT_KERNEL_POWER[("water", "water")]
+K_WS = DEFAULT_KERNEL_POWER[("shell", "water")]
 WATER_DENSITY = 3.0
 # dpdjax.system keeps fluid beads this far from shell vertices at the start.
 EXCLUSION = 0.8
@@ -198,7 +201,8 @@ def build(gamma_ws: float, args, seed: int) -> Setup:
                       ("wall", "wall"): 0.0},
         dissipative={("water", "water"): GAMMA_WW, ("water", "wall"): gamma_ws,
                      ("wall", "wall"): 0.0},
-        kernel_power=args.kernel_power)
+        kernel_power={("water", "water"): args.kernel_power,
+                      ("water", "wall"): args.kernel_power_ws, ("wall", "wall"): 1.0})
     return Setup(np.concatenate(walls + [water]), np.concatenate([v_wall, v_water]),
                  np.concatenate([np.ones(2 * len(lattice), np.int32),
                                  np.zeros(n_water, np.int32)]),
@@ -544,7 +548,10 @@ def main(argv=None):
     ap.add_argument("--gammas", type=float, nargs="+", default=None,
                     help="gamma_ws values (default: 0 4.5 20 50 200; quick: dpdjax.config's)")
     ap.add_argument("--a-ws", type=float, default=A_WS, help="water-wall a (dpdjax.config)")
-    ap.add_argument("--kernel-power", type=float, default=1.0, help="k of S80 (all pairs)")
+    ap.add_argument("--kernel-power", type=float, default=K_WW,
+                    help="k of S80 between water beads (dpdjax.config)")
+    ap.add_argument("--kernel-power-ws", type=float, default=K_WS,
+                    help="k of S80 between water and wall beads (dpdjax.config)")
     ap.add_argument("--u", type=float, default=2.0, help="wall speed U (r_c / tau)")
     ap.add_argument("--lx", type=float, default=None, help="target box x (10; quick 5)")
     ap.add_argument("--ly", type=float, default=None, help="target box y (6; quick 3)")
@@ -592,7 +599,7 @@ def main(argv=None):
         "wall_edge_source": f"mean edge of dpdjax.mesh.icosphere({EMB_RADIUS}, {EMB_LEVEL})",
         "wall_bead_area_density": setup.n_wall / setup.area,
         "wall_mass": WALL_MASS, "a_ww": A_WW, "gamma_ww": GAMMA_WW, "a_ws": args.a_ws,
-        "kernel_power": args.kernel_power,
+        "kernel_power": args.kernel_power, "kernel_power_ws": args.kernel_power_ws,
         "water_density_at_placement": WATER_DENSITY, "exclusion": EXCLUSION,
         "dt": args.dt, "thermalize": args.thermalize, "pilot": args.pilot,
         "equilibrate": args.equilibrate, "production": args.production,

@@ -145,6 +145,36 @@ def test_single_pair_matches_equations_1_to_3():
     np.testing.assert_array_equal(f[2], 0.0)
 
 
+def test_per_pair_kernel_power_uses_each_pairs_k():
+    # k = 1 between w beads, 1/4 between w and g, 1/2 between g beads: each pair's force
+    # must follow Eqs. 1-3 with its own k (S80); a uniform table is stored as one number.
+    k = [[1.0, 0.25], [0.25, 0.5]]
+    params = make_parameters({"w": 1.0, "g": 2.0}, 25.0, [[4.5, 2.0], [2.0, 6.0]],
+                             kT=1.3, kernel_power=k)
+    assert params.kernel_power == ((1.0, 0.25), (0.25, 0.5))
+    assert make_parameters({"w": 1.0, "g": 2.0}, kernel_power=[[0.5, 0.5], [0.5, 0.5]]
+                           ).kernel_power == 0.5
+    x = jnp.array([[1.0, 1.0, 1.0], [1.3, 1.4, 1.0], [1.2, 0.6, 1.3], [0.5, 1.1, 0.7]])
+    v = jnp.array([[0.5, -0.2, 0.1], [-0.3, 0.4, 0.2], [0.1, 0.3, -0.4], [0.2, 0.0, 0.6]])
+    species = jnp.array([0, 1, 0, 1])
+    pairs = jnp.array([[0, 0, 1], [1, 2, 3]])   # w-g, w-w, g-g: one pair each
+    f = dpd_forces(x, v, species, pairs, params, jnp.full(3, 5.0), 9, 4, DT)
+    xi = pair_normal(9, 4, pairs[0], pairs[1], jnp.float64)
+    expected = jnp.zeros_like(x)
+    for slot, (a, b, kk, gamma) in enumerate([(0, 1, 0.25, 2.0), (0, 2, 1.0, 4.5),
+                                              (1, 3, 0.5, 6.0)]):
+        rij = x[a] - x[b]
+        r = jnp.linalg.norm(rij)
+        e, w = rij / r, 1 - r
+        fij = (25.0 * w - gamma * w ** (2 * kk) * jnp.dot(e, v[a] - v[b])
+               + np.sqrt(2 * 1.3 * gamma) * w**kk * xi[slot] / np.sqrt(DT)) * e
+        expected = expected.at[a].add(fij).at[b].add(-fij)
+    # float64 round-off of a handful of operations
+    np.testing.assert_allclose(f, expected, rtol=1e-13, atol=1e-12)
+    with pytest.raises(ValueError, match="kernel_power: k\\[w, g\\] = -1.0; allowed"):
+        make_parameters({"w": 1.0, "g": 2.0}, kernel_power=[[1.0, -1.0], [-1.0, 1.0]])
+
+
 def test_neighbor_list_forces_equal_all_pairs_and_do_not_depend_on_slot_order():
     sim, x, v = _water_box(4.0, seed=2)
     state, nbrs = sim.init(x, v, seed=3)

@@ -7,6 +7,9 @@ For a pair ``(i, j)`` with ``r_ij = r_i - r_j`` (minimum image), ``r = |r_ij|``,
            - gamma_ab w^(2k) (e_ij . v_ij)           (Eq. 2, dissipative, w_D of S80)
            + sigma_ab w^k xi_ij / sqrt(dt) ] e_ij     (Eq. 3, random, w_R = sqrt(w_D))
 
+with the kernel power ``k = k_ab`` of the pair's species (one number for all pairs, or a
+per-pair table: `DPDParameters.kernel_power`)
+
 for ``r < r_c`` and zero beyond; ``sigma_ab^2 = 2 k_BT gamma_ab`` and ``xi_ij = xi_ji`` is a
 pair-symmetric standard random number (`dpdjax.dpd.noise`). The force on j is ``-F_ij``.
 
@@ -26,6 +29,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from dpdjax.dpd import noise as _noise
 from dpdjax.dpd.species import DPDParameters
@@ -96,6 +100,21 @@ def _kernel_power(w: jax.Array, k: float) -> jax.Array:
     return jnp.power(w, k)
 
 
+def _random_weight(w: jax.Array, params: DPDParameters, si, sj) -> jax.Array:
+    """``w^k_ab`` of every slot: one kernel, or a select over the table's distinct k."""
+    if not isinstance(params.kernel_power, tuple):
+        return _kernel_power(w, params.kernel_power)
+    table = params.pair_kernel_powers()
+    powers = sorted(set(table.flat))
+    # Static [S, S] index of each pair's k into `powers`; one gather per slot, then each
+    # distinct kernel (cheap exact forms for 1, 1/2, 1/4) and a select.
+    which = jnp.asarray(np.searchsorted(powers, table).astype(np.int32))[si, sj]
+    out = _kernel_power(w, powers[0])
+    for n, k in enumerate(powers[1:], start=1):
+        out = jnp.where(which == n, _kernel_power(w, k), out)
+    return out
+
+
 def pair_terms(
     positions: jax.Array,
     velocities: jax.Array,
@@ -139,14 +158,13 @@ def pair_terms(
     inverse_distance = jax.lax.rsqrt(r2_safe)
     r = r2_safe * inverse_distance
     w = jnp.where(mask, 1.0 - r / rc, _MASKED_WEIGHT)                      # S79
-    w_random = _kernel_power(w, params.kernel_power)                     # w_R = w^k
-    w_dissipative = w_random * w_random                                  # S80: w^(2k)
-
     if params.n_species == 1:
         si = sj = None
     else:
         si = species.at[i].get(mode="clip")
         sj = species.at[j].get(mode="clip")
+    w_random = _random_weight(w, params, si, sj)                         # w_R = w^k
+    w_dissipative = w_random * w_random                                  # S80: w^(2k)
     a = _pair_table(params.conservative, si, sj, dtype)
     gamma = _pair_table(params.dissipative, si, sj, dtype)
     sigma = _pair_table(params.random_amplitude, si, sj, dtype)

@@ -3,8 +3,10 @@
 A DPD bead belongs to one named species (water, gas, shell, ...). Every unordered pair
 of species ``(alpha, beta)`` has a conservative amplitude ``a_ab`` (Eq. 1) and a friction
 ``gamma_ab`` (Eq. 2); the random amplitude follows from the fluctuation-dissipation
-theorem, ``sigma_ab^2 = 2 k_BT gamma_ab`` (S4.1). All pairs share one cutoff ``r_c``
-and one kernel power ``k`` (S80: ``w_D = (1 - r/r_c)^(2k)``, ``w_R = sqrt(w_D)``).
+theorem, ``sigma_ab^2 = 2 k_BT gamma_ab`` (S4.1). All pairs share one cutoff ``r_c``;
+the kernel power ``k`` of S80 (``w_D = (1 - r/r_c)^(2k)``, ``w_R = sqrt(w_D)``) is one
+number for every pair or, as in the RBC models the SI cites for S80, a per-pair table
+(e.g. ``k = 1/4`` between a membrane and the fluid for no-slip, ``k = 1`` in the bulk).
 
 `DPDParameters` is a pytree: the tables, masses and ``k_BT`` are leaves (a gradient can
 flow to them, ``vmap`` can sweep them); the species names, the cutoff and the kernel
@@ -72,7 +74,8 @@ class DPDParameters:
       kT: ``[]`` thermal energy ``k_BT_0`` that fixes ``sigma`` (S4.1).
       species: static tuple of the ``S`` species names; ``species[s]`` is species id ``s``.
       cutoff: static cutoff radius ``r_c`` of all three forces (S79, S80).
-      kernel_power: static kernel power ``k`` of S80.
+      kernel_power: static kernel power ``k`` of S80: a float (every pair) or an
+        ``S x S`` tuple of tuples (per pair, symmetric); see `pair_kernel_powers`.
     """
 
     mass: jax.Array
@@ -81,7 +84,14 @@ class DPDParameters:
     kT: jax.Array
     species: tuple[str, ...] = ("water",)
     cutoff: float = DEFAULT_CUTOFF
-    kernel_power: float = DEFAULT_KERNEL_POWER
+    kernel_power: float | tuple[tuple[float, ...], ...] = DEFAULT_KERNEL_POWER
+
+    def pair_kernel_powers(self) -> np.ndarray:
+        """``[S, S]`` numpy table of the kernel power of every species pair."""
+        k = self.kernel_power
+        if isinstance(k, tuple):
+            return np.asarray(k, dtype=float)
+        return np.full((self.n_species, self.n_species), float(k))
 
     @property
     def random_amplitude(self) -> jax.Array:
@@ -173,7 +183,9 @@ def make_parameters(
       dissipative: ``gamma_ab`` (>= 0), in any of the forms of ``conservative``.
       kT: ``k_BT_0`` (> 0).
       cutoff: ``r_c`` (> 0).
-      kernel_power: ``k`` of S80 (> 0).
+      kernel_power: ``k`` of S80 (> 0): one number, or a per-pair table in any of the
+        forms of ``conservative``. A table whose entries are all equal is stored as that
+        number (the single-kernel fast path).
 
     Returns:
       The parameter pytree, leaves as float arrays of JAX's default float dtype.
@@ -195,9 +207,18 @@ def make_parameters(
         raise ValueError(
             f"dissipative: gamma[{species[i]}, {species[j]}] = {gamma[i, j]}; allowed: gamma >= 0"
         )
-    for name, value in (("kT", kT), ("cutoff", cutoff), ("kernel_power", kernel_power)):
+    for name, value in (("kT", kT), ("cutoff", cutoff)):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name}: {value}; allowed: {name} > 0")
+    k_table = _table("kernel_power", kernel_power, species)
+    if not np.all(k_table > 0):
+        i, j = np.argwhere(~(k_table > 0))[0]
+        raise ValueError(f"kernel_power: k[{species[i]}, {species[j]}] = {k_table[i, j]}; "
+                         "allowed: kernel_power > 0")
+    if np.all(k_table == k_table.flat[0]):
+        kernel_power = float(k_table.flat[0])
+    else:
+        kernel_power = tuple(tuple(float(x) for x in row) for row in k_table)
     return DPDParameters(
         mass=jnp.asarray(mass),
         conservative=jnp.asarray(a),
@@ -205,7 +226,7 @@ def make_parameters(
         kT=jnp.asarray(float(kT)),
         species=species,
         cutoff=float(cutoff),
-        kernel_power=float(kernel_power),
+        kernel_power=kernel_power,
     )
 
 
