@@ -25,7 +25,9 @@ Layout (every section and key is listed in `SCHEMA`; see ``configs/*.toml``)::
 
 Default DPD pair parameters (the paper's Table 1 is not available; DESIGN.md)
 ----------------------------------------------------------------------------
-Species: water (w), gas (g), shell vertices (s). Kernel power k = 1 (Groot-Warren).
+Species: water (w), gas (g), shell vertices (s). Kernel power (S80) k = 1
+(Groot-Warren) between fluid beads, k = 1/4 between shell vertices and fluid beads (the
+RBC-model choice of the SI's S80 reference, for no-slip; see gamma_ws below).
 
 * ``a_ww = 25, gamma_ww = 4.5``: Groot & Warren water at rho = 3 (p = 23.6, measured by
   the DPD engine's tests).
@@ -40,14 +42,18 @@ Species: water (w), gas (g), shell vertices (s). Kernel power k = 1 (Groot-Warre
   the soft repulsion of every vertex within r_c; for an area density n_s of vertices the
   barrier is ``n_s a pi / 12`` at the plane, ~330 k_BT for the level-4 EMB mesh (n_s =
   12.7 / r_c^2) and ~85 k_BT at a triangle's centroid of the coarse level-3 mesh used
-  in ``configs/quick.toml``. Measured (``experiments/emb_impermeability.py``, see its
-  docstring and the report in README): zero leaked beads; a_ws = 25 also showed none
-  over the short runs, 100 is the margin for pressure loads (a_ww up to ~100).
-* ``gamma_ws = 20`` (approximate no-slip): friction well above the water's own 4.5 so
-  that the first fluid layer moves with the shell despite the depletion gap that the
-  strong repulsion opens; the vertex friction rate ``gamma_ws * 0.2 / m_v`` stays below
-  0.03 / dt for the 0.0156 m vertices. ``gamma_gs = 0.45``: limited by the light gas beads
-  as gamma_gg.
+  in ``configs/quick.toml``. Measured (``experiments/emb_impermeability.py``, README):
+  zero leaked beads over 20,000 steps at dt = 1e-4 in the 25^3 box; a_ws = 25 also
+  showed none over short runs, 100 is the margin for pressure loads (a_ww up to ~100).
+* ``gamma_ws = 50, k_ws = 1/4`` (no-slip). The repulsion keeps the first water layer at
+  ~0.8 r_c from the vertex plane, where the k = 1 kernel w_D = (1 - r)^2 ~ 0.04 hardly
+  couples it: with k = 1 and gamma_ws = 20 the measured slip length (planar Couette
+  flow between walls of beads at the level-4 EMB spacing, ``experiments/no_slip.py``)
+  was tens of r_c, a nearly perfect-slip wall. With k = 1/4 (w_D = (1 - r)^(1/2) ~ 0.45
+  there) the slip length is b = +0.42 +- 0.03 r_c at gamma_ws = 20 and -0.06 +- 0.03
+  r_c at gamma_ws = 50, i.e. no-slip at the bead plane. For the 0.0156 m vertices
+  ``gamma_ws w_D dt / m_v`` ~ 0.14 per water neighbour at dt = 1e-4 (stable).
+  ``gamma_gs = 0.45, k_gs = 1/4``: the light gas beads limit gamma as for gamma_gg.
 * ``a_wg = 25, gamma_wg = 0.45``: only met by a bead that has leaked.
 * ``a_ss = gamma_ss = 0``: vertex beads do not interact through DPD; their spacing (~0.4
   r_c) is held by the membrane energy, and DPD repulsion between them would add a

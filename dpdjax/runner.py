@@ -248,6 +248,8 @@ class CoupledRun:
         run = self.config.run
         steps = int(run["equilibrate_steps"] if steps is None else steps)
         dt = float(run["equilibrate_dt"] if dt is None else dt)
+        if steps < 1:
+            raise ValueError(f"relax_fluid: steps = {steps}; allowed: steps >= 1")
         system = self.system
         positions = np.asarray(positions)
         mass = np.ones(system.params.n_species)

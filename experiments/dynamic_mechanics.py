@@ -120,7 +120,9 @@ PLANS = {
     "emb_soft": Plan(equilibrate=800, ramp=200, settle=100, measure=600),
     # one run: ramps 0.08 tau (2.4 axial periods), windows 0.15 tau
     "gv": Plan(equilibrate=800, ramp=800, settle=200, measure=1500),
-    "gv_quick": Plan(equilibrate=200, ramp=500, settle=100, measure=600),
+    # equilibrate 600: with the no-slip shell-water friction the F = 0 shape still drifts
+    # towards its thermal offset (eps_zz ~ -1e-3) after 200 steps (5 sigma over the window)
+    "gv_quick": Plan(equilibrate=600, ramp=500, settle=100, measure=600),
 }
 CASES = {"emb": "dynamic_emb.toml", "emb_soft": "dynamic_emb_soft.toml",
          "gv": "dynamic_gv.toml", "gv_quick": "dynamic_gv_quick.toml"}

@@ -2,8 +2,9 @@
 
 SI S4.3 says the water-shell pair parameters are chosen to give "the no-slip boundary
 condition between the shell surface and the phases"; `dpdjax.config` takes
-``a_ws = 100, gamma_ws = 20`` for it. This script measures the slip length at those
-parameters and at other ``gamma_ws``.
+``a_ws = 100, gamma_ws = 50`` with the S80 kernel power ``k_ws = 1/4`` for it (water
+``k = 1``). This script measures the slip length at those parameters and at other
+``gamma_ws`` and ``k_ws`` (``--kernel-power-ws``; ``--kernel-power`` is the water's).
 
 Set-up
 ------
@@ -15,7 +16,7 @@ and ``z_B = 3 L_z / 4``; the box holds two channels of width ``H = L_z / 2``, th
 **wall-to-wall distance, measured between the planes of the wall-bead centres**. Wall A
 moves at ``+U e_x``, wall B at ``-U e_x``, so the flow of one channel mirrors the other's.
 Wall beads are DPD beads of their own species with the EMB's water pair parameters
-(``a_ws = 100``, ``gamma_ws`` scanned, kernel power k of S80) and no interaction among
+(``a_ws = 100``, ``gamma_ws`` scanned, kernel power ``k_ws`` of S80) and no interaction among
 themselves (``a_ss = gamma_ss = 0``, as in `dpdjax.config`). Their mass (1e8) makes them
 move ballistically under the modified velocity-Verlet integrator (S81-S84,
 `dpdjax.dpd.run.DPDSimulation`, no engine change); the largest drift of a wall bead's
@@ -429,6 +430,8 @@ def run_one(gamma_ws: float, args, seed: int):
     eta_ref = kinetic_theory_viscosity(k=args.kernel_power)
     slip0 = (MAX_INITIAL_SLIP_IN_H * setup.width if pilot_friction <= 0 else
              min(eta_ref / pilot_friction, MAX_INITIAL_SLIP_IN_H * setup.width))
+    if args.initial_slip is not None:      # a prescribed start profile instead
+        slip0 = args.initial_slip
     state = reset_profile(state, setup, slip0)
     state, nbrs, eq = sim.run(state, nbrs, steps(args.equilibrate))
     t1 = time.perf_counter()
@@ -565,6 +568,9 @@ def main(argv=None):
     ap.add_argument("--bin-width", type=float, default=0.2)
     ap.add_argument("--fit-margin", type=float, default=1.5,
                     help="bins closer than this to a wall plane are left out of the fits")
+    ap.add_argument("--initial-slip", type=float, default=None,
+                    help="start the equilibration from the Couette profile of this slip "
+                         "length (default: the pilot's estimate)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
@@ -602,6 +608,7 @@ def main(argv=None):
         "kernel_power": args.kernel_power, "kernel_power_ws": args.kernel_power_ws,
         "water_density_at_placement": WATER_DENSITY, "exclusion": EXCLUSION,
         "dt": args.dt, "thermalize": args.thermalize, "pilot": args.pilot,
+        "initial_slip_prescribed": args.initial_slip,
         "equilibrate": args.equilibrate, "production": args.production,
         "sample_dt": args.sample_dt, "bin_width": args.bin_width,
         "fit_margin": args.fit_margin, "seed": args.seed,

@@ -3,7 +3,7 @@
 The quick run: the Table S3 GV on a coarse mesh (edge 0.8 r_c, 290 vertices) in a
 7 x 7 x 17 box of DPD water, gas inside, held at F = 0 and then pulled by tweezers
 forces on the cap groups, ramped smoothly to the force that S74 gives for 1 % axial
-strain (F = 0.01 x 2 pi R_0 E_l = 2.35e4 k_BT/r_c), 2,000 steps at dt = 1e-4 in all.
+strain (F = 0.01 x 2 pi R_0 E_l = 2.35e4 k_BT/r_c), 2,400 steps at dt = 1e-4 in all.
 It measures the secant E_l = sigma / (eps_zz(F) - eps_zz(0)) in the middle of the
 cylinder, as the quasi-static gv_mechanics.py does, and solves the quasi-static
 equilibrium of the same mesh under the same forces.
@@ -13,8 +13,9 @@ reported in its JSON) times SIGMAS, and on the soft side only, SOFTENING_ALLOWAN
 thermally fluctuating shell is softer than the athermal quasi-static one, never stiffer
 (undulations stored at F = 0 are pulled out by the force). The full run resolves that
 softening on the finer edge-0.5 mesh: E_l 10.8 +- 1.0 % below the quasi-static one at
-1 % strain (out/dynamic_mechanics); the quick mesh, with fewer undulation modes, gives
-4.5 +- 2.5 %.
+1 % strain (out/dynamic_mechanics); the quick mesh, with fewer undulation modes, gave
+4.5 +- 2.5 % with the earlier shell-water defaults and 7.1 +- 1.5 % with the no-slip
+ones (k_ws = 1/4, gamma_ws = 50) and the fluid relaxation.
 """
 
 import importlib.util

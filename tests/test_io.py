@@ -21,6 +21,7 @@ level = 3
 [run]
 steps = 200
 dt = 1e-4
+equilibrate_steps = 0      # lattice start: these tests check the builder, not the start
 chunk_steps = 50
 sample_every = 25
 frame_every = 50

@@ -1,13 +1,24 @@
 """Couette flow at an EMB-spaced wall (experiments/no_slip.py --quick), ~1 min on 2 cores.
 
-The full run of the experiment (README, out/no_slip/no_slip.json) measured, at the
-dpdjax.config pair parameters a_ws = 100, gamma_ws = 20, a wall friction so small that
-the slip length is tens of r_c: the wall is close to perfect slip, not no-slip. The quick
-run here (a 5 x 3 r_c wall, 6 tau of sampling) resolves the friction only to ~60-100 %, so
-the test asserts the robust consequence, with the quick run's own 3-sigma error bar: the
-slip length exceeds the wall-to-wall distance H = 6 r_c. It also asserts what the
-measurement rests on: no water bead crosses a wall, the wall beads move ballistically,
-and the water stays at k_BT = 1.
+The full runs of the experiment (README, ``out/no_slip/``) measured the slip length b
+at ``a_ws = 100`` with 30 tau of sampling:
+
+* the dpdjax.config defaults (kernel power k_ws = 1/4, gamma_ws = 50, water k = 1):
+  b = -0.06 +- 0.03 r_c, no-slip at the plane of the wall beads;
+* the earlier defaults (k_ws = 1, gamma_ws = 20): tens of r_c, close to perfect slip,
+  because the water sits at ~0.8 r_c from the beads, where w_D = (1 - r)^2 ~ 0.04.
+
+The quick runs here (a 5 x 3 r_c wall, 6 tau of sampling) test both ends:
+
+* defaults, started from the no-slip Couette profile: the profile stays there
+  (measured b = -0.23 +- 0.04). A slippery wall loses its first layer within ~1 tau,
+  so the profile could not stay; the control below shows it does not.
+* the earlier parameters, with the experiment's own start: the friction is so small that
+  even with the quick run's 3-sigma error bar the slip length exceeds the wall-to-wall
+  distance H = 6 r_c.
+
+Both also check what the measurement rests on: no water bead crosses a wall, the wall
+beads move ballistically, and the water stays at k_BT = 1.
 """
 
 import importlib.util
@@ -20,21 +31,36 @@ import pytest
 SCRIPT = Path(__file__).parents[1] / "experiments" / "no_slip.py"
 
 
-@pytest.fixture(scope="module")
-def quick_report(tmp_path_factory):
+def _module():
     spec = importlib.util.spec_from_file_location("no_slip", SCRIPT)
     module = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("no_slip", module)  # dataclasses resolve annotations through it
     spec.loader.exec_module(module)
-    out = tmp_path_factory.mktemp("no_slip")
-    report = module.main(["--quick", "--gammas", "20", "--a-ws", "100",
-                          "--out", str(out)])
+    return module
+
+
+@pytest.fixture(scope="module")
+def default_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("no_slip_defaults")
+    report = _module().main(["--quick", "--initial-slip", "0", "--out", str(out)])
     assert (out / "no_slip.json").exists() and (out / "no_slip.png").exists()
     return report
 
 
-def test_walls_impermeable_and_ballistic(quick_report):
-    run = quick_report["runs"][0]
+@pytest.fixture(scope="module")
+def earlier_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("no_slip_earlier")
+    return _module().main(["--quick", "--gammas", "20", "--kernel-power-ws", "1",
+                           "--a-ws", "100", "--out", str(out)])
+
+
+@pytest.fixture(params=["default_report", "earlier_report"])
+def any_report(request):
+    return request.getfixturevalue(request.param)
+
+
+def test_walls_impermeable_and_ballistic(any_report):
+    run = any_report["runs"][0]
     # Barrier ~330 k_BT at the plane (dpdjax.config): not a single crossing is expected.
     assert run["crossed_max_all_stages"] == 0
     # m = 1e8 against pair forces of O(10-100): the velocity changes by ~1e-7.
@@ -42,22 +68,35 @@ def test_walls_impermeable_and_ballistic(quick_report):
     assert run["wall_z_drift_max"] < 1e-4
 
 
-def test_water_temperature(quick_report):
-    run = quick_report["runs"][0]
+def test_water_temperature(any_report):
+    run = any_report["runs"][0]
     # dt = 0.01 heats pure DPD water by ~1 % (experiments/dpd_validation.py) and the
-    # thermostat removes the shear heating (the full runs: 1.00-1.01). The quick run's
-    # 425 water beads over 6 tau scatter by ~2 % (measured: 0.976 with a block error of
-    # 0.008, which underestimates the scatter of such short series): 6 % is ~3 sigma.
-    assert abs(run["temperature_yz"] - 1.0) < 0.06
+    # thermostat removes most of the shear heating (full runs: 1.01 at the earlier
+    # parameters, 1.06 at the defaults, whose wall transmits the full shear stress). The
+    # quick run's 425 water beads over 6 tau scatter by ~2 % (measured: 0.976 and 1.052):
+    # 10 % is > 3 sigma beyond the full runs' range.
+    assert abs(run["temperature_yz"] - 1.0) < 0.10
 
 
-def test_gamma_ws_20_is_far_from_no_slip(quick_report):
-    run = quick_report["runs"][0]
-    width = quick_report["wall_to_wall_distance"]
+def test_defaults_give_no_slip(default_report):
+    run = default_report["runs"][0]
+    assert default_report["kernel_power_ws"] == 0.25 and run["gamma_ws"] == 50.0
+    b, error = run["b_profile"], run["b_profile_error"]
+    assert error > 0 and math.isfinite(b)
+    # No-slip within a quarter of the vertex spacing of the first fluid layer (~0.8 r_c
+    # from the bead plane): |b| < 0.5 r_c. Measured -0.23 +- 0.04 (quick), -0.06 +- 0.03
+    # (full). A slip length of H (the earlier parameters' lower bound below) would give
+    # b ~ 1-2 r_c here already (measured 1.21 +- 0.27 from the same no-slip start).
+    assert abs(b) < 0.5, (b, error)
+
+
+def test_earlier_parameters_are_far_from_no_slip(earlier_report):
+    run = earlier_report["runs"][0]
+    width = earlier_report["wall_to_wall_distance"]
     friction, error = run["friction"], run["friction_error"]
     assert error > 0 and math.isfinite(friction)
     # The viscosity is the kinetic-theory value here (the quick run's bulk shear rate is
     # too small to measure it); the full run's measured viscosity is within ~10 % of it.
-    eta = quick_report["viscosity_kinetic_theory"]
+    eta = earlier_report["viscosity_kinetic_theory"]
     smallest_slip = eta / (friction + 3 * error)
     assert smallest_slip > width, (friction, error, smallest_slip)

@@ -23,6 +23,7 @@ level = 3
 [run]
 steps = 200
 dt = 1e-4
+equilibrate_steps = 0      # lattice start: these tests check the builder, not the start
 chunk_steps = 100
 sample_every = 20
 """
@@ -36,6 +37,7 @@ edge_length = 0.8
 [run]
 steps = 200
 dt = 1e-4
+equilibrate_steps = 0      # lattice start: these tests check the builder, not the start
 chunk_steps = 100
 sample_every = 20
 """
@@ -100,6 +102,9 @@ def test_unwrap_gv_across_the_box_edge():
     (GV.replace("box = [7.0, 7.0, 17.0]", "box = [7.0, 7.0, 12.0]"), "system.box: side z"),
     (EMB.replace('shell = "emb"', 'shell = "rbc"'), "system.shell"),
     (EMB + "\n[dpd.conservative]\nwater_oil = 3.0\n", "dpd.conservative.water_oil"),
+    (EMB + "\n[dpd]\nkernel_power = -1.0\n", "dpd.kernel_power"),
+    (EMB + "\n[dpd.kernel_power]\nwater_shell = 0.0\n", "dpd.kernel_power.water_shell"),
+    (EMB.replace("equilibrate_steps = 0", "equilibrate_steps = -1"), "run.equilibrate_steps"),
     (EMB + "\n[[load]]\ntype = 'pressure'\nschedule = 'ramp'\n", "load[0].a_end"),
     (EMB + "\n[bogus]\nx = 1\n", "unknown section [bogus]"),
     (EMB.replace("level = 3", "level = 2"), "shell: mesh too coarse"),
@@ -163,3 +168,43 @@ def test_short_coupled_run(text):
     shell_t = np.concatenate([r["temperature_shell"] for r in rows if "temperature_shell"
                               in r])
     assert abs(shell_t[len(shell_t) // 2:].mean() - 1.0) < 0.15, shell_t
+
+
+def _conservative_energy_per_fluid_bead(system, positions):
+    """Sum over pairs of a_ab r_c (1 - r/r_c)^2 / 2 (the potential of Eq. 1 with S79),
+    divided by the number of fluid beads (host, all pairs within r_c)."""
+    from scipy.spatial import cKDTree
+
+    box = np.asarray(system.box)
+    x = np.mod(np.asarray(positions), box)
+    pairs = cKDTree(x, boxsize=box).query_pairs(1.0, output_type="ndarray")
+    d = x[pairs[:, 0]] - x[pairs[:, 1]]
+    r = np.linalg.norm(d - box * np.round(d / box), axis=1)
+    a = np.asarray(system.params.conservative)[system.species[pairs[:, 0]],
+                                               system.species[pairs[:, 1]]]
+    fluid = np.sum(system.species != system.species_id("shell"))
+    return float(np.sum(0.5 * a * (1.0 - r) ** 2)) / fluid
+
+
+def test_fluid_relaxation_reaches_the_liquid_and_keeps_the_shell():
+    from dpdjax.runner import CoupledRun
+
+    # The 12^3 box of configs/quick.toml, whose thinned lattice start is 3-4 % away from
+    # the liquid in energy (in the 11^3 box of EMB only ~1 %: it depends on the thinning).
+    system, x, v = build_system(parse_config(EMB.replace("11.0", "12.0")))
+    run = CoupledRun(system)
+    relaxed = run.relax_fluid(x, steps=400)          # the config default
+    shell = system.species == system.species_id("shell")
+    np.testing.assert_array_equal(relaxed[shell], x[shell])   # the shell is given back
+    assert run.relax_stats["gas_outside"] == 0 and run.relax_stats["water_inside"] == 0
+    assert run.relax_stats["max_move"] < 0.2          # dt = 0.005 at unit mass: ~0.03
+    u_lattice = _conservative_energy_per_fluid_bead(system, x)
+    u_relaxed = _conservative_energy_per_fluid_bead(system, relaxed)
+    u_longer = _conservative_energy_per_fluid_bead(system, run.relax_fluid(relaxed,
+                                                                           steps=1000))
+    # Measured (12^3 box): lattice start 4.34, after 400 steps 4.18, after 2,000 more
+    # 4.19 per bead (11^3: 3.99, 3.955, 3.964). The fluctuation of this mean over ~4,000
+    # beads is ~0.2-0.3 %, so 1 % between 400 and 1,400 steps says the relaxation is
+    # done, and the lattice start (3-4 % away) is what it removes.
+    assert abs(u_relaxed / u_longer - 1.0) < 0.01, (u_lattice, u_relaxed, u_longer)
+    assert abs(u_lattice / u_longer - 1.0) > 0.02, (u_lattice, u_relaxed, u_longer)
