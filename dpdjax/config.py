@@ -12,8 +12,9 @@ Layout (every section and key is listed in `SCHEMA`; see ``configs/*.toml``)::
               closed OFF/PLY ``mesh_file``), thickness, mass_density, moduli
               (area_modulus, shear_modulus, longitudinal_shear, anisotropic_stiffness,
               bending); defaults: Table S3 for the chosen shell (`dpdjax.units`)
-    [fluid]   water_density, gas_density (number densities, 1/r_c^3), gas_mass_density
-              (m/r_c^3; default Table S3), exclusion (r_c)
+    [fluid]   water_density, gas_density (number densities, 1/r_c^3; gas_density is
+              the bulk density inside the shell, reached by gas_calibration_steps),
+              gas_mass_density (m/r_c^3; default Table S3), exclusion (r_c)
     [dpd]     kernel_power; [dpd.conservative] / [dpd.dissipative]: "a_b" keys, e.g.
               water_shell = 100.0 (either order; every present pair defaults below)
     [run]     steps, dt, dtype, chunk_steps, sample_every, frame_every, checkpoint_every,
@@ -157,6 +158,9 @@ SCHEMA: dict[str, dict[str, _Field]] = {
         "gas_mass_density": _f(_NUMBER, None, "positive", "gas mass density (Table S3)"),
         "exclusion": _f(_NUMBER, 0.8, "nonnegative",
                         "no fluid bead closer than this to a shell vertex at build time"),
+        "gas_calibration_steps": _f(int, 300, "nonnegative",
+                                    "relaxation steps before the gas count is scaled to "
+                                    "give gas_density in the shell's bulk (0: off)"),
     },
     "dpd": {
         "kernel_power": _f("pairs", None, None,

@@ -198,6 +198,7 @@ class System:
       shell: the `ShellModel`, or None for pure water.
       dtype: float dtype of the run.
       gas_index: ``[G]`` indices of the gas beads.
+      gas_calibration: what `_calibrate_gas_count` measured (empty when it did not run).
     """
 
     config: Config
@@ -207,6 +208,7 @@ class System:
     shell: ShellModel | None
     dtype: np.dtype
     gas_index: np.ndarray
+    gas_calibration: dict = dataclasses.field(default_factory=dict)
 
     @property
     def n_beads(self) -> int:
@@ -337,6 +339,70 @@ def _thin(allowed: np.ndarray, density: float, site_volume: float,
     return allowed[np.sort(chosen)]
 
 
+# Gas beads this far from every vertex are "bulk" for the gas-count calibration: beyond the
+# exclusion gap (0.8) and the first density layer at the soft wall (~0.3 thick).
+GAS_CORE_DEPTH = 1.2
+# Relaxation of the gas alone in the fixed shell before its core density is read, and the
+# number of snapshots (50 steps apart) averaged after it.
+_CALIBRATION_SNAPSHOTS = 8
+_CALIBRATION_DT = 0.005
+# The wall layer grows with the count, so one rescaling lands ~2 % short (level-3 EMB:
+# 2.46 -> 2.94 for a target of 3); the second pass corrects that.
+GAS_CALIBRATION_PASSES = 2
+
+
+def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.ndarray,
+                         gas: np.ndarray, core_volume: float, box: np.ndarray) -> dict:
+    """The gas count that gives the config's gas density in the bulk of the shell (host).
+
+    The builder counts gas beads as density x the volume at least ``fluid.exclusion``
+    from every vertex. At equilibrium the gas spreads into that gap and piles up in a
+    dense first layer at the soft wall, so its bulk density falls short: 2.4-2.5 instead
+    of 3 on the level-3 and level-4 EMB (measured), which leaves the shell loaded by the
+    water's higher pressure at rest. Here the gas alone is relaxed inside the fixed shell
+    (DPD at unit mass, dt = 0.005, ``fluid.gas_calibration_steps`` steps), its density
+    is averaged over `_CALIBRATION_SNAPSHOTS` snapshots in the core (farther than
+    `GAS_CORE_DEPTH` from every vertex, volume ``core_volume``), and the count is scaled
+    by target / measured (`build_system` does this `GAS_CALIBRATION_PASSES` times).
+    """
+    from scipy.spatial import cKDTree
+
+    from dpdjax.dpd.neighbors import NeighborSettings
+    from dpdjax.dpd.run import DPDSimulation
+
+    steps = config.fluid["gas_calibration_steps"]
+    n_v, n_g = len(vertices), len(gas)
+    species = np.concatenate([np.full(n_v, params.index("shell")),
+                              np.full(n_g, params.index("gas"))]).astype(np.int32)
+    mass = np.ones(params.n_species)
+    mass[params.index("shell")] = 1e12                 # a fixed wall
+    relax_params = dataclasses.replace(params, mass=jnp.asarray(mass))
+    chunk = 50
+    sim = DPDSimulation(relax_params, box, species, dt=_CALIBRATION_DT,
+                        neighbor_settings=NeighborSettings(skin=config.dpd["skin"]),
+                        chunk_steps=chunk)
+    rng = np.random.default_rng(config.system["seed"] + 104729)
+    v = np.zeros((n_v + n_g, 3))
+    v[n_v:] = rng.normal(scale=math.sqrt(config.system["kT"]), size=(n_g, 3))
+    state, nbrs = sim.init(jnp.asarray(np.concatenate([vertices, gas])), jnp.asarray(v),
+                           seed=config.system["seed"] + 104729)
+    state, nbrs, _ = sim.run(state, nbrs, max(chunk, (steps // chunk) * chunk))
+    tree = cKDTree(vertices, boxsize=box)
+    counts = []
+    for _ in range(_CALIBRATION_SNAPSHOTS):
+        state, nbrs, _ = sim.run(state, nbrs, chunk)
+        distance, _ = tree.query(np.mod(np.asarray(state.positions[n_v:]), box))
+        counts.append(int(np.sum(distance > GAS_CORE_DEPTH)))
+    measured = float(np.mean(counts)) / core_volume
+    target = config.fluid["gas_density"]
+    info = {"initial_count": n_g, "core_volume": core_volume,
+            "core_density_measured": measured,
+            "core_density_error": float(np.std(counts) / np.sqrt(len(counts)) / core_volume),
+            "target_density": target}
+    info["count"] = int(round(n_g * target / measured)) if measured > 0 else n_g
+    return info
+
+
 def _maxwell_boltzmann(masses: np.ndarray, kT, rng: np.random.Generator):
     """Velocities at ``kT`` (scalar or per bead), zero total momentum."""
     v = rng.normal(size=(len(masses), 3)) * np.sqrt(kT / masses)[:, None]
@@ -385,20 +451,36 @@ def build_system(config: Config) -> tuple[System, np.ndarray, np.ndarray]:
             return sites, np.zeros(len(sites), bool), np.ones(len(sites), bool), site_volume
         inside = _inside(sites, shell.mesh, shell.centre, box)
         distance, _ = cKDTree(vertices, boxsize=box).query(sites)
-        return sites, inside, distance >= fluid["exclusion"], site_volume
+        return sites, inside, distance, site_volume
 
-    sites, inside, clear, site_volume = sites_for(fluid["water_density"])
+    sites, inside, distance, site_volume = sites_for(fluid["water_density"])
+    clear = distance >= fluid["exclusion"]
     water = _thin(sites[~inside & clear], fluid["water_density"], site_volume, rng)
     parts = [vertices]
     species = [np.full(len(vertices), params.index("shell") if shell else 0)]
     gas = np.zeros((0, 3))
     if shell is not None:
-        gsites, ginside, gclear, gvol = sites_for(fluid["gas_density"])
-        keep = ginside & gclear
+        gsites, ginside, gdistance, gvol = sites_for(fluid["gas_density"])
+        keep = ginside & (gdistance >= fluid["exclusion"])
         if not keep.any():
             raise ConfigError(f"fluid.exclusion: {fluid['exclusion']} leaves no room for gas "
                               "inside the shell; allowed: a smaller exclusion")
         gas = _thin(gsites[keep], fluid["gas_density"], gvol, rng)
+        core_volume = gvol * float(np.sum(ginside & (gdistance > GAS_CORE_DEPTH)))
+        calibration = {}
+        if fluid["gas_calibration_steps"] > 0 and core_volume > 0:
+            # the new counts from a lattice twice as dense (room for up to ~2.3x)
+            fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid["gas_density"])
+            fine_inside = _inside(fine, shell.mesh, shell.centre, box)
+            fine_distance, _ = cKDTree(vertices, boxsize=box).query(fine)
+            allowed = fine[fine_inside & (fine_distance >= fluid["exclusion"])]
+            passes = []
+            for _ in range(GAS_CALIBRATION_PASSES):
+                info = _calibrate_gas_count(config, params, vertices, gas, core_volume, box)
+                passes.append(info)
+                count = min(info["count"], len(allowed))
+                gas = allowed[np.sort(rng.choice(len(allowed), size=count, replace=False))]
+            calibration = {"passes": passes, "count": len(gas)}
         parts.append(gas)
         species.append(np.full(len(gas), params.index("gas")))
     parts.append(water)
@@ -413,5 +495,6 @@ def build_system(config: Config) -> tuple[System, np.ndarray, np.ndarray]:
     gas_index = np.arange(len(vertices), len(vertices) + len(gas), dtype=np.int32)
     if dtype == np.float32:
         params = params.astype(jnp.float32)
-    system = System(config, box, species, params, shell, dtype, gas_index)
+    system = System(config, box, species, params, shell, dtype, gas_index,
+                    calibration if shell is not None else {})
     return system, positions.astype(dtype), velocities.astype(dtype)

@@ -27,6 +27,8 @@ sample_every = 25
 frame_every = 50
 checkpoint_every = 50
 leak_every = 50
+[fluid]
+gas_calibration_steps = 0  # the builder's count (test_gas_count_calibration checks it)
 [[load]]
 type = "pressure"
 schedule = "ramp"

@@ -26,6 +26,8 @@ dt = 1e-4
 equilibrate_steps = 0      # lattice start: these tests check the builder, not the start
 chunk_steps = 100
 sample_every = 20
+[fluid]
+gas_calibration_steps = 0  # the builder's count (test_gas_count_calibration checks it)
 """
 
 GV = """
@@ -40,6 +42,8 @@ dt = 1e-4
 equilibrate_steps = 0      # lattice start: these tests check the builder, not the start
 chunk_steps = 100
 sample_every = 20
+[fluid]
+gas_calibration_steps = 0  # the builder's count (test_gas_count_calibration checks it)
 """
 
 
@@ -93,7 +97,9 @@ def test_unwrap_gv_across_the_box_edge():
 
 
 @pytest.mark.parametrize("text, field", [
-    (EMB + "\n[fluid]\nwater_density = -3.0\n", "fluid.water_density"),
+    (EMB.replace("[fluid]", "[fluid]\nwater_density = -3.0"), "fluid.water_density"),
+    (EMB.replace("gas_calibration_steps = 0", "gas_calibration_steps = 1.5"),
+     "fluid.gas_calibration_steps"),
     (EMB.replace("level = 3", "level = 3\ncolour = 'red'"), "shell.colour: unknown key"),
     (EMB.replace("dt = 1e-4", ""), "run.dt: missing"),
     (EMB.replace("steps = 200", "steps = 'many'"), "run.steps"),
@@ -208,3 +214,24 @@ def test_fluid_relaxation_reaches_the_liquid_and_keeps_the_shell():
     # done, and the lattice start (3-4 % away) is what it removes.
     assert abs(u_relaxed / u_longer - 1.0) < 0.01, (u_lattice, u_relaxed, u_longer)
     assert abs(u_lattice / u_longer - 1.0) > 0.02, (u_lattice, u_relaxed, u_longer)
+
+
+def test_gas_count_calibration_gives_the_bulk_density():
+    from dpdjax import system as system_module
+
+    text = EMB.replace("11.0", "12.0").replace("gas_calibration_steps = 0",
+                                               "gas_calibration_steps = 300")
+    config = parse_config(text)
+    system, x, _ = build_system(config)
+    first, second = system.gas_calibration["passes"]
+    # The builder's count (density x the volume beyond the exclusion gap) leaves the bulk
+    # short: measured 2.46 +- 0.02 against 3 on this level-3 EMB (level 4: 2.40-2.46).
+    assert first["core_density_measured"] < 0.9 * 3.0, first
+    assert system.counts()["gas"] == system.gas_calibration["count"] > first["initial_count"]
+    # An independent relaxation of the calibrated gas reads the target in the bulk: measured
+    # 3.035 +- 0.023 (snapshot error of the mean); 0.1 is 4 of those plus the ~1 % left
+    # by the second pass's linear rescaling.
+    check = system_module._calibrate_gas_count(config, system.params, x[:system.n_vertices],
+                                               x[system.gas_index], first["core_volume"],
+                                               system.box)
+    assert abs(check["core_density_measured"] - 3.0) < 0.1, check
