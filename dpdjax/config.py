@@ -52,7 +52,8 @@ RBC-model choice of the SI's S80 reference, for no-slip; see gamma_ws below).
   flow between walls of beads at the level-4 EMB spacing, ``experiments/no_slip.py``)
   was tens of r_c, a nearly perfect-slip wall. With k = 1/4 (w_D = (1 - r)^(1/2) ~ 0.45
   there) the slip length is b = +0.42 +- 0.03 r_c at gamma_ws = 20 and -0.06 +- 0.03
-  r_c at gamma_ws = 50, i.e. no-slip at the bead plane. For the 0.0156 m vertices
+  (dt = 0.01) to -0.20 +- 0.03 r_c (dt = 0.002) at gamma_ws = 50, i.e. no-slip within
+  0.2 r_c of the bead plane (gamma_ws = 100 is unstable at dt = 0.01). For the 0.0156 m vertices
   ``gamma_ws w_D dt / m_v`` ~ 0.14 per water neighbour at dt = 1e-4 (stable).
   ``gamma_gs = 0.45, k_gs = 1/4``: the light gas beads limit gamma as for gamma_gg.
 * ``a_wg = 25, gamma_wg = 0.45``: only met by a bead that has leaked.

@@ -4,7 +4,8 @@ The full runs of the experiment (README, ``out/no_slip/``) measured the slip len
 at ``a_ws = 100`` with 30 tau of sampling:
 
 * the dpdjax.config defaults (kernel power k_ws = 1/4, gamma_ws = 50, water k = 1):
-  b = -0.06 +- 0.03 r_c, no-slip at the plane of the wall beads;
+  b = -0.06 +- 0.03 r_c (dt = 0.01) and -0.20 +- 0.03 r_c (dt = 0.002), no-slip within
+  0.2 r_c of the plane of the wall beads;
 * the earlier defaults (k_ws = 1, gamma_ws = 20): tens of r_c, close to perfect slip,
   because the water sits at ~0.8 r_c from the beads, where w_D = (1 - r)^2 ~ 0.04.
 
@@ -85,7 +86,7 @@ def test_defaults_give_no_slip(default_report):
     assert error > 0 and math.isfinite(b)
     # No-slip within a quarter of the vertex spacing of the first fluid layer (~0.8 r_c
     # from the bead plane): |b| < 0.5 r_c. Measured -0.23 +- 0.04 (quick), -0.06 +- 0.03
-    # (full). A slip length of H (the earlier parameters' lower bound below) would give
+    # (full, dt = 0.01), -0.20 +- 0.03 (full, dt = 0.002). A slip length of H (the earlier parameters' lower bound below) would give
     # b ~ 1-2 r_c here already (measured 1.21 +- 0.27 from the same no-slip start).
     assert abs(b) < 0.5, (b, error)
 
