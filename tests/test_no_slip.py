@@ -84,10 +84,11 @@ def test_defaults_give_no_slip(default_report):
     assert default_report["kernel_power_ws"] == 0.25 and run["gamma_ws"] == 50.0
     b, error = run["b_profile"], run["b_profile_error"]
     assert error > 0 and math.isfinite(b)
-    # No-slip within a quarter of the vertex spacing of the first fluid layer (~0.8 r_c
-    # from the bead plane): |b| < 0.5 r_c. Measured -0.23 +- 0.04 (quick), -0.06 +- 0.03
-    # (full, dt = 0.01), -0.20 +- 0.03 (full, dt = 0.002). A slip length of H (the earlier parameters' lower bound below) would give
-    # b ~ 1-2 r_c here already (measured 1.21 +- 0.27 from the same no-slip start).
+    # No-slip: the hydrodynamic boundary within 0.5 r_c of the bead plane (the first fluid
+    # layer sits ~0.8 r_c from it). Measured -0.23 +- 0.04 (quick), -0.06 +- 0.03 (full,
+    # dt = 0.01), -0.20 +- 0.03 (full, dt = 0.002). A slip length of H (the earlier
+    # parameters' lower bound below) gives b ~ 1-2 r_c here already (measured 1.21 +-
+    # 0.27 from the same no-slip start), so 0.5 separates the two.
     assert abs(b) < 0.5, (b, error)
 
 
