@@ -410,11 +410,28 @@ def _maxwell_boltzmann(masses: np.ndarray, kT, rng: np.random.Generator):
     return v - momentum / masses.sum()
 
 
-def build_system(config: Config) -> tuple[System, np.ndarray, np.ndarray]:
+def build_for_checkpoint(config: Config, checkpoint: dict
+                         ) -> tuple[System, np.ndarray, np.ndarray]:
+    """`build_system` with the bead counts of a checkpoint (`dpdjax.io.read_checkpoint`).
+
+    The gas count comes from the checkpoint, so a restart does not repeat the
+    calibration, whose relaxation need not give the same count on another machine; a
+    checkpoint written before the calibration existed gets the builder's own count.
+    """
+    if checkpoint.get("gas_count") is not None:
+        return build_system(config, gas_count=checkpoint["gas_count"])
+    fluid = dict(config.fluid, gas_calibration_steps=0)
+    return build_system(dataclasses.replace(config, fluid=fluid))
+
+
+def build_system(config: Config, gas_count: int | None = None
+                 ) -> tuple[System, np.ndarray, np.ndarray]:
     """A `System` and its initial ``positions [N, 3]`` and ``velocities [N, 3]``.
 
     Args:
       config: a validated `Config`.
+      gas_count: place exactly this many gas beads and skip the calibration (a restart
+        takes the count of its checkpoint, so the bead order matches on any machine).
 
     Returns:
       ``(system, positions, velocities)``; positions wrapped into ``[0, box)``, arrays
@@ -468,7 +485,16 @@ def build_system(config: Config) -> tuple[System, np.ndarray, np.ndarray]:
         gas = _thin(gsites[keep], fluid["gas_density"], gvol, rng)
         core_volume = gvol * float(np.sum(ginside & (gdistance > GAS_CORE_DEPTH)))
         calibration = {}
-        if fluid["gas_calibration_steps"] > 0 and core_volume > 0:
+        if gas_count is not None:
+            fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid["gas_density"])
+            fine_distance, _ = cKDTree(vertices, boxsize=box).query(fine)
+            allowed = fine[_inside(fine, shell.mesh, shell.centre, box)
+                           & (fine_distance >= fluid["exclusion"])]
+            if not 0 <= gas_count <= len(allowed):
+                raise ConfigError(f"gas_count: {gas_count}; allowed: 0 to {len(allowed)}")
+            gas = allowed[np.sort(rng.choice(len(allowed), size=gas_count, replace=False))]
+            calibration = {"count": gas_count, "given": True}
+        elif fluid["gas_calibration_steps"] > 0 and core_volume > 0:
             # the new counts from a lattice twice as dense (room for up to ~2.3x)
             fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid["gas_density"])
             fine_inside = _inside(fine, shell.mesh, shell.centre, box)

@@ -34,7 +34,7 @@ jax.config.update("jax_enable_x64", True)
 from dpdjax import io  # noqa: E402
 from dpdjax.config import load_config  # noqa: E402
 from dpdjax.runner import CoupledRun  # noqa: E402
-from dpdjax.system import build_system  # noqa: E402
+from dpdjax.system import build_for_checkpoint, build_system  # noqa: E402
 
 FULL_STEPS = 20_000
 
@@ -69,13 +69,14 @@ def main(argv=None) -> int:
     ckpt_path = pathlib.Path(args.out).with_suffix(".ckpt.h5")
     partial.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    system, x, v = build_system(config)
+    saved = io.read_checkpoint(ckpt_path) if args.resume else None
+    system, x, v = (build_system(config) if saved is None else
+                    build_for_checkpoint(config, saved))
     build_s = time.perf_counter() - t0
     run = CoupledRun(system)
     series = {"step": [], "temperature": [], "temperature_water": [], "temperature_gas": [],
               "temperature_shell": [], "volume": [], "pressure_water": []}
     if args.resume:
-        saved = io.read_checkpoint(ckpt_path)
         if _system_json(saved["config_json"]) != _system_json(config.to_json()):
             raise SystemExit(f"resume: {ckpt_path} was written for another config")
         state, nbrs = run.restore(saved)
@@ -121,6 +122,7 @@ def main(argv=None) -> int:
     total_s = time.perf_counter() - t1
     rate = result.steps_per_second
     out = {
+        "gas_calibration": system.gas_calibration,
         "steps": args.steps, "dt": config.run["dt"], "dtype": config.run["dtype"],
         "beads": system.counts(), "n_beads": system.n_beads, "reason": result.reason,
         "message": result.message, "build_s": build_s, "run_s_with_compile": total_s,

@@ -235,3 +235,19 @@ def test_gas_count_calibration_gives_the_bulk_density():
                                                x[system.gas_index], first["core_volume"],
                                                system.box)
     assert abs(check["core_density_measured"] - 3.0) < 0.1, check
+
+
+def test_restart_build_takes_the_checkpoints_gas_count():
+    from dpdjax.system import build_for_checkpoint
+
+    calibrated = parse_config(EMB.replace("gas_calibration_steps = 0",
+                                          "gas_calibration_steps = 300"))
+    builder_count = build_system(parse_config(EMB))[0].counts()["gas"]
+    # a checkpoint's count is placed as given, with no calibration run
+    system, x, _ = build_for_checkpoint(calibrated, {"gas_count": builder_count + 57})
+    assert system.counts()["gas"] == builder_count + 57 == len(system.gas_index)
+    assert system.gas_calibration == {"count": builder_count + 57, "given": True}
+    assert np.all(system.species[system.gas_index] == system.species_id("gas"))
+    # a checkpoint from before the calibration: the builder's own count
+    system, _, _ = build_for_checkpoint(calibrated, {"gas_count": None})
+    assert system.counts()["gas"] == builder_count and system.gas_calibration == {}

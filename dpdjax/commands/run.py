@@ -157,9 +157,10 @@ def run_command(args) -> int:
         jax.config.update("jax_enable_x64", True)
     from dpdjax import io
     from dpdjax.runner import CoupledRun
-    from dpdjax.system import build_system
+    from dpdjax.system import build_for_checkpoint, build_system
 
-    system, positions, velocities = build_system(config)
+    system, positions, velocities = (build_system(config) if checkpoint_data is None else
+                                     build_for_checkpoint(config, checkpoint_data))
     run = CoupledRun(system)
     if checkpoint_data is not None:
         state, nbrs = run.restore(checkpoint_data)

@@ -220,6 +220,7 @@ def write_checkpoint(path, run, state, nbrs) -> pathlib.Path:
         f.attrs["step"] = int(state.step)
         f.attrs["seed"] = int(state.seed)
         f.attrs["extra_capacity"] = int(run.sim.stats.extra_capacity)
+        f.attrs["gas_count"] = int(len(run.system.gas_index))
         for k, v in arrays.items():
             f[k] = v
         f["reference_position"] = np.asarray(nbrs.reference_position)
@@ -240,6 +241,8 @@ def read_checkpoint(path) -> dict:
         out = {k: f[k][()] for k in _STATE_FIELDS + ("reference_position",)}
         for k in ("step", "seed", "extra_capacity"):
             out[k] = int(f.attrs[k])
+        # written since the gas count is calibrated; older checkpoints hold the builder's
+        out["gas_count"] = int(f.attrs["gas_count"]) if "gas_count" in f.attrs else None
         out["config"] = f.attrs["config"]
         out["config_json"] = f.attrs["config_json"]
     return out
