@@ -3,7 +3,8 @@
 Trajectory file layout (all lengths in r_c, times in tau)::
 
     /                       attrs: format, config (TOML text), config_json (defaults
-                            filled in), dt, box, species_names, n_beads, n_vertices
+                            filled in), dt, box, species_names, n_beads, n_vertices,
+                            gas_calibration (JSON: the builder's gas-count passes)
     /particles/species      [N] int32 species ids        (written once)
     /particles/mass         [N] float
     /mesh/triangles         [T, 3] int32 (vertex k is bead k)   (written once)
@@ -16,7 +17,8 @@ Trajectory file layout (all lengths in r_c, times in tau)::
     /leaks/step, /leaks/gas_outside, /leaks/water_inside, /leaks/water_candidates  [L]
 
 A checkpoint is a separate small HDF5 file with the `MDState` fields, the neighbor
-list's ``reference_position`` and extra capacity, the step, the seed and the config:
+list's ``reference_position`` and extra capacity, the step, the seed, the gas count and
+the config:
 everything `dpdjax.runner.CoupledRun.restore` needs for a bit-identical continuation.
 It is written to a temporary name and renamed over the old one, so a crash or a
 blow-up while writing never loses the last good checkpoint.
@@ -24,6 +26,7 @@ blow-up while writing never loses the last good checkpoint.
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 
@@ -95,6 +98,8 @@ class TrajectoryWriter:
         f.attrs["n_beads"] = system.n_beads
         f.attrs["n_vertices"] = system.n_vertices
         f.attrs["shell"] = cfg.system["shell"]
+        # what the builder's gas-count calibration measured (dpdjax.system), as JSON
+        f.attrs["gas_calibration"] = json.dumps(system.gas_calibration)
         p = f.create_group("particles")
         p["species"] = system.species
         p["mass"] = system.masses
