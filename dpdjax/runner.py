@@ -226,10 +226,13 @@ class CoupledRun:
     def relax_fluid(self, positions, steps: int | None = None, dt: float | None = None):
         """Fluid positions relaxed from the lattice start, the shell held fixed (host).
 
-        The builder places the fluid on a thinned lattice, whose potential energy is below
-        the liquid's: started there at k_BT the fluid melts, turns ~15 % of its kinetic
-        energy into potential energy, and at dt = 1e-4 the thermostat needs ~1 tau (1e4
-        steps) to give it back (measured on the 25^3 EMB: T = 0.97 -> 0.81 by step 1,300).
+        The builder places the fluid on a thinned lattice, with an empty exclusion gap at
+        the shell: its potential energy is not the liquid's (the conservative energy per
+        fluid bead of the 12^3 quick box: 4.34 on the lattice, 4.18 relaxed), the
+        difference flows between potential and kinetic energy while the start melts, and
+        at dt = 1e-4 the thermostat needs ~1 tau (1e4 steps) to restore k_BT (measured on
+        the 25^3 EMB started on the lattice: T = 0.97 -> 0.81 by step 1,300; with this
+        relaxation 0.994-1.000 over 20,000 steps).
         The configurational equilibrium does not depend on the masses, so the relaxation
         runs DPD (Eqs. 1-3, S79-S84) with unit-mass fluid beads at the fluid's own time
         step (``run.equilibrate_dt``, default 0.005) for ``run.equilibrate_steps`` steps,

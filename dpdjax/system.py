@@ -465,7 +465,7 @@ def build_system(config: Config, gas_count: int | None = None
         sites = _lattice(box, LATTICE_OVERFILL * density)
         site_volume = float(np.prod(box)) / len(sites)
         if shell is None:
-            return sites, np.zeros(len(sites), bool), np.ones(len(sites), bool), site_volume
+            return sites, np.zeros(len(sites), bool), np.full(len(sites), np.inf), site_volume
         inside = _inside(sites, shell.mesh, shell.centre, box)
         distance, _ = cKDTree(vertices, boxsize=box).query(sites)
         return sites, inside, distance, site_volume
