@@ -38,16 +38,13 @@ import numpy as np
 
 from dpdjax import protocols
 from dpdjax import shell_observables as so
-from dpdjax.system import System, unwrap_shell
+from dpdjax.system import System, relax_around_fixed_shell, unwrap_shell
 
 __all__ = ["BlowUp", "CoupledRun", "RunResult", "MAX_STEP_DISPLACEMENT"]
 
 # A bead that moves more than r_c in one step has jumped over its neighbours' whole
 # interaction range: the run is no longer resolving the dynamics (issue 5).
 MAX_STEP_DISPLACEMENT = 1.0
-# Mass of a shell vertex while the fluid is relaxed around the fixed shell (`relax_fluid`):
-# pair forces of O(100) move it by ~1e-10 r_c over the relaxation, and it is put back.
-RELAX_SHELL_MASS = 1e12
 # Water beads tested by the leak count, relative to the number inside the padded
 # bounding box at the start (fluctuations and moderate shape changes).
 LEAK_CAPACITY_FACTOR = 2.0
@@ -234,10 +231,9 @@ class CoupledRun:
         the 25^3 EMB started on the lattice: T = 0.97 -> 0.81 by step 1,300; with this
         relaxation 0.994-1.000 over 20,000 steps).
         The configurational equilibrium does not depend on the masses, so the relaxation
-        runs DPD (Eqs. 1-3, S79-S84) with unit-mass fluid beads at the fluid's own time
-        step (``run.equilibrate_dt``, default 0.005) for ``run.equilibrate_steps`` steps,
-        shell vertices at rest with mass `RELAX_SHELL_MASS` (a fixed wall; no membrane
-        force is needed), and the light gas beads' friction no longer limiting dt. The
+        runs DPD with unit-mass fluid beads at the fluid's own time step
+        (``run.equilibrate_dt``, default 0.005) for ``run.equilibrate_steps`` steps around
+        the fixed shell (`dpdjax.system.relax_around_fixed_shell`). The
         shell rows are returned exactly as given; the caller keeps its velocities, which
         are independent of the positions in equilibrium.
 
@@ -245,9 +241,6 @@ class CoupledRun:
           RuntimeError: the relaxation blew up, or moved a fluid bead across the shell
             (leak count > 0): nothing would be left of the start.
         """
-        from dpdjax.dpd.neighbors import NeighborSettings
-        from dpdjax.dpd.run import DPDSimulation
-
         run = self.config.run
         steps = int(run["equilibrate_steps"] if steps is None else steps)
         dt = float(run["equilibrate_dt"] if dt is None else dt)
@@ -255,28 +248,16 @@ class CoupledRun:
             raise ValueError(f"relax_fluid: steps = {steps}; allowed: steps >= 1")
         system = self.system
         positions = np.asarray(positions)
-        mass = np.ones(system.params.n_species)
-        is_shell = np.zeros(system.n_beads, bool)
-        if system.shell is not None:
-            mass[system.species_id("shell")] = RELAX_SHELL_MASS
-            is_shell = system.species == system.species_id("shell")
-        params = dataclasses.replace(system.params,
-                                     mass=jnp.asarray(mass, system.params.mass.dtype))
         chunk = min(self.chunk_steps, steps)
-        sim = DPDSimulation(params, system.box, system.species, dt=dt,
-                            neighbor_settings=NeighborSettings(skin=self.config.dpd["skin"]),
-                            chunk_steps=chunk)
-        rng = np.random.default_rng(self.config.system["seed"] + 7919)
-        kT = float(self.config.system["kT"])
-        v = rng.normal(scale=np.sqrt(kT), size=positions.shape)
-        v[is_shell] = 0.0
-        v[~is_shell] -= v[~is_shell].mean(0)
-        state, nbrs = sim.init(jnp.asarray(positions, self.dtype), jnp.asarray(v, self.dtype),
-                               seed=self.config.system["seed"] + 7919)
-        state, nbrs, _ = sim.run(state, nbrs, (steps // chunk) * chunk)
+        sim, state, _ = relax_around_fixed_shell(
+            system.params, system.box, system.species, positions, steps, dt,
+            self.config.dpd["skin"], self.config.system["seed"] + 7919,
+            float(self.config.system["kT"]), chunk, self.dtype)
+        is_shell = (system.species == system.species_id("shell") if system.shell is not None
+                    else np.zeros(system.n_beads, bool))
         relaxed = np.asarray(state.positions).copy()
         relaxed[is_shell] = positions[is_shell]
-        self.relax_stats = {"steps": (steps // chunk) * chunk, "dt": dt,
+        self.relax_stats = {"steps": max(1, steps // chunk) * chunk, "dt": dt,
                             "max_move": float(sim.last_max_move)}
         if system.shell is not None:
             self._set_leak_capacity(relaxed)

@@ -351,6 +351,46 @@ _CALIBRATION_DT = 0.005
 GAS_CALIBRATION_PASSES = 2
 
 
+# Mass of a shell vertex while fluid is relaxed around the fixed shell: pair forces of
+# O(100) move it by ~1e-10 r_c over a relaxation (and the caller restores its rows).
+FIXED_SHELL_MASS = 1e12
+
+
+def relax_around_fixed_shell(params: DPDParameters, box, species: np.ndarray,
+                             positions: np.ndarray, steps: int, dt: float, skin: float,
+                             seed: int, kT: float, chunk: int, dtype=None):
+    """DPD (Eqs. 1-3, S79-S84) of unit-mass fluid beads around shell vertices at rest.
+
+    The configurational equilibrium does not depend on the masses, so fluid beads get
+    mass 1 (the light gas no longer limits dt) and the shell vertices `FIXED_SHELL_MASS`
+    and zero velocity (a fixed wall; no membrane force is needed). Used by the gas-count
+    calibration (`build_system`) and by `dpdjax.runner.CoupledRun.relax_fluid`.
+
+    Returns:
+      ``(sim, state, nbrs)`` after ``steps`` (rounded down to a multiple of ``chunk``,
+      at least one chunk), so the caller can go on sampling.
+    """
+    from dpdjax.dpd.neighbors import NeighborSettings
+    from dpdjax.dpd.run import DPDSimulation
+
+    mass = np.ones(params.n_species)
+    is_shell = np.zeros(len(species), bool)
+    if "shell" in params.species:
+        mass[params.index("shell")] = FIXED_SHELL_MASS
+        is_shell = species == params.index("shell")
+    relax_params = dataclasses.replace(params, mass=jnp.asarray(mass, params.mass.dtype))
+    sim = DPDSimulation(relax_params, box, species, dt=dt,
+                        neighbor_settings=NeighborSettings(skin=skin), chunk_steps=chunk)
+    rng = np.random.default_rng(seed)
+    v = rng.normal(scale=math.sqrt(kT), size=positions.shape)
+    v[is_shell] = 0.0
+    v[~is_shell] -= v[~is_shell].mean(0)
+    dtype = dtype or positions.dtype
+    state, nbrs = sim.init(jnp.asarray(positions, dtype), jnp.asarray(v, dtype), seed=seed)
+    state, nbrs, _ = sim.run(state, nbrs, max(1, steps // chunk) * chunk)
+    return sim, state, nbrs
+
+
 def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.ndarray,
                          gas: np.ndarray, core_volume: float, box: np.ndarray) -> dict:
     """The gas count that gives the config's gas density in the bulk of the shell (host).
@@ -367,26 +407,14 @@ def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.nda
     """
     from scipy.spatial import cKDTree
 
-    from dpdjax.dpd.neighbors import NeighborSettings
-    from dpdjax.dpd.run import DPDSimulation
-
-    steps = config.fluid["gas_calibration_steps"]
     n_v, n_g = len(vertices), len(gas)
     species = np.concatenate([np.full(n_v, params.index("shell")),
                               np.full(n_g, params.index("gas"))]).astype(np.int32)
-    mass = np.ones(params.n_species)
-    mass[params.index("shell")] = 1e12                 # a fixed wall
-    relax_params = dataclasses.replace(params, mass=jnp.asarray(mass))
     chunk = 50
-    sim = DPDSimulation(relax_params, box, species, dt=_CALIBRATION_DT,
-                        neighbor_settings=NeighborSettings(skin=config.dpd["skin"]),
-                        chunk_steps=chunk)
-    rng = np.random.default_rng(config.system["seed"] + 104729)
-    v = np.zeros((n_v + n_g, 3))
-    v[n_v:] = rng.normal(scale=math.sqrt(config.system["kT"]), size=(n_g, 3))
-    state, nbrs = sim.init(jnp.asarray(np.concatenate([vertices, gas])), jnp.asarray(v),
-                           seed=config.system["seed"] + 104729)
-    state, nbrs, _ = sim.run(state, nbrs, max(chunk, (steps // chunk) * chunk))
+    sim, state, nbrs = relax_around_fixed_shell(
+        params, box, species, np.concatenate([vertices, gas]),
+        config.fluid["gas_calibration_steps"], _CALIBRATION_DT, config.dpd["skin"],
+        config.system["seed"] + 104729, config.system["kT"], chunk)
     tree = cKDTree(vertices, boxsize=box)
     counts = []
     for _ in range(_CALIBRATION_SNAPSHOTS):
@@ -485,27 +513,27 @@ def build_system(config: Config, gas_count: int | None = None
         gas = _thin(gsites[keep], fluid["gas_density"], gvol, rng)
         core_volume = gvol * float(np.sum(ginside & (gdistance > GAS_CORE_DEPTH)))
         calibration = {}
-        if gas_count is not None:
+        if gas_count is not None or (fluid["gas_calibration_steps"] > 0 and core_volume > 0):
+            # a new count is placed on a lattice twice as dense (room for up to ~2.3x)
             fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid["gas_density"])
             fine_distance, _ = cKDTree(vertices, boxsize=box).query(fine)
             allowed = fine[_inside(fine, shell.mesh, shell.centre, box)
                            & (fine_distance >= fluid["exclusion"])]
+
+            def place(count):
+                return allowed[np.sort(rng.choice(len(allowed), size=count, replace=False))]
+
+        if gas_count is not None:
             if not 0 <= gas_count <= len(allowed):
                 raise ConfigError(f"gas_count: {gas_count}; allowed: 0 to {len(allowed)}")
-            gas = allowed[np.sort(rng.choice(len(allowed), size=gas_count, replace=False))]
+            gas = place(gas_count)
             calibration = {"count": gas_count, "given": True}
         elif fluid["gas_calibration_steps"] > 0 and core_volume > 0:
-            # the new counts from a lattice twice as dense (room for up to ~2.3x)
-            fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid["gas_density"])
-            fine_inside = _inside(fine, shell.mesh, shell.centre, box)
-            fine_distance, _ = cKDTree(vertices, boxsize=box).query(fine)
-            allowed = fine[fine_inside & (fine_distance >= fluid["exclusion"])]
             passes = []
             for _ in range(GAS_CALIBRATION_PASSES):
                 info = _calibrate_gas_count(config, params, vertices, gas, core_volume, box)
                 passes.append(info)
-                count = min(info["count"], len(allowed))
-                gas = allowed[np.sort(rng.choice(len(allowed), size=count, replace=False))]
+                gas = place(min(info["count"], len(allowed)))
             calibration = {"passes": passes, "count": len(gas)}
         parts.append(gas)
         species.append(np.full(len(gas), params.index("gas")))

@@ -228,9 +228,11 @@ def test_gas_count_calibration_gives_the_bulk_density():
     # short: measured 2.46 +- 0.02 against 3 on this level-3 EMB (level 4: 2.40-2.46).
     assert first["core_density_measured"] < 0.9 * 3.0, first
     assert system.counts()["gas"] == system.gas_calibration["count"] > first["initial_count"]
-    # An independent relaxation of the calibrated gas reads the target in the bulk: measured
-    # 3.035 +- 0.023 (snapshot error of the mean); 0.1 is 4 of those plus the ~1 % left
-    # by the second pass's linear rescaling.
+    # An independent relaxation of the calibrated gas reads the target in the bulk:
+    # measured 3.035 +- 0.023 and, with another random stream, 2.934 +- 0.025 (snapshot
+    # errors of the mean, which understate the ~2 % scatter between streams). 0.1 (3 %)
+    # is that scatter plus the ~1 % the second pass's linear rescaling leaves; the
+    # uncalibrated count is 18 % short.
     check = system_module._calibrate_gas_count(config, system.params, x[:system.n_vertices],
                                                x[system.gas_index], first["core_volume"],
                                                system.box)
