@@ -316,12 +316,11 @@ def parse_config(text: str, base: pathlib.Path | None = None) -> Config:
     dissipative = _pair_table("dpd.dissipative", sections["dpd"]["dissipative"],
                               DEFAULT_DISSIPATIVE, species, signed=False)
     given_k = sections["dpd"]["kernel_power"]
+    kernel_power = _pair_table("dpd.kernel_power",
+                               None if isinstance(given_k, float) else given_k,
+                               DEFAULT_KERNEL_POWER, species, signed=False, positive=True)
     if isinstance(given_k, float):   # one number: every pair
-        given_k = {f"{a}_{b}": given_k for (a, b) in
-                   _pair_table("dpd.kernel_power", None, DEFAULT_KERNEL_POWER, species,
-                               signed=False)}
-    kernel_power = _pair_table("dpd.kernel_power", given_k, DEFAULT_KERNEL_POWER, species,
-                               signed=False, positive=True)
+        kernel_power = dict.fromkeys(kernel_power, given_k)
     loads = _check_loads(raw.get("load", []), kind, sections)
     return Config(sections["system"], sections["shell"], sections["fluid"], sections["dpd"],
                   sections["run"], sections["output"], loads, conservative, dissipative,

@@ -512,8 +512,10 @@ def build_system(config: Config, gas_count: int | None = None
                               "inside the shell; allowed: a smaller exclusion")
         gas = _thin(gsites[keep], fluid["gas_density"], gvol, rng)
         core_volume = gvol * float(np.sum(ginside & (gdistance > GAS_CORE_DEPTH)))
+        calibrate = (gas_count is None and fluid["gas_calibration_steps"] > 0
+                     and core_volume > 0)
         calibration = {}
-        if gas_count is not None or (fluid["gas_calibration_steps"] > 0 and core_volume > 0):
+        if gas_count is not None or calibrate:
             # a new count is placed on a lattice twice as dense (room for up to ~2.3x)
             fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid["gas_density"])
             fine_distance, _ = cKDTree(vertices, boxsize=box).query(fine)
@@ -528,7 +530,7 @@ def build_system(config: Config, gas_count: int | None = None
                 raise ConfigError(f"gas_count: {gas_count}; allowed: 0 to {len(allowed)}")
             gas = place(gas_count)
             calibration = {"count": gas_count, "given": True}
-        elif fluid["gas_calibration_steps"] > 0 and core_volume > 0:
+        elif calibrate:
             passes = []
             for _ in range(GAS_CALIBRATION_PASSES):
                 info = _calibrate_gas_count(config, params, vertices, gas, core_volume, box)
