@@ -169,6 +169,11 @@ SCHEMA: dict[str, dict[str, _Field]] = {
         "conservative": _f(dict, None, None, "a_ab by 'a_b' key"),
         "dissipative": _f(dict, None, None, "gamma_ab by 'a_b' key"),
         "skin": _f(_NUMBER, 0.3, "nonnegative", "neighbor-list skin"),
+        "neighbor_builder": _f(str, "cells", ("cells", "jax-md"),
+                               "neighbor-list builder (dpdjax.dpd.neighbors)"),
+        "noise": _f(str, "gaussian", ("gaussian", "uniform", "threefry-gaussian",
+                                      "threefry-uniform"),
+                    "pair noise: distribution and generator (dpdjax.dpd.noise)"),
     },
     "run": {
         "steps": _f(int, _REQUIRED, "positive_int", "number of steps"),

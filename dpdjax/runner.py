@@ -38,7 +38,7 @@ import numpy as np
 
 from dpdjax import protocols
 from dpdjax import shell_observables as so
-from dpdjax.system import System, relax_around_fixed_shell, unwrap_shell
+from dpdjax.system import System, engine_options, relax_around_fixed_shell, unwrap_shell
 
 __all__ = ["BlowUp", "CoupledRun", "RunResult", "MAX_STEP_DISPLACEMENT"]
 
@@ -95,7 +95,6 @@ class CoupledRun:
 
     def __init__(self, system: System, chunk_steps: int | None = None,
                  sample_every: int | None = None):
-        from dpdjax.dpd.neighbors import NeighborSettings
         from dpdjax.dpd.run import DPDSimulation
 
         cfg = system.config
@@ -121,10 +120,10 @@ class CoupledRun:
             region[system.species == system.species_id("gas")] = 0
         self.region = jnp.asarray(region)
         self.species = jnp.asarray(system.species)
+        self.engine_options = engine_options(cfg, system.params)
         self.sim = DPDSimulation(
             system.params, system.box, system.species, dt=self.dt,
-            neighbor_settings=NeighborSettings(skin=cfg.dpd["skin"]),
-            chunk_steps=self.chunk_steps,
+            chunk_steps=self.chunk_steps, **self.engine_options,
             extra_force_fn=self._extra_force if shell is not None else None,
             sample_fn=self._sample, sample_every=self.sample_every,
             params_fn=self.params_fn)
@@ -251,7 +250,7 @@ class CoupledRun:
         chunk = min(self.chunk_steps, steps)
         sim, state, _ = relax_around_fixed_shell(
             system.params, system.box, system.species, positions, steps, dt,
-            self.config.dpd["skin"], self.config.system["seed"] + 7919,
+            self.engine_options, self.config.system["seed"] + 7919,
             float(self.config.system["kT"]), chunk, self.dtype)
         is_shell = (system.species == system.species_id("shell") if system.shell is not None
                     else np.zeros(system.n_beads, bool))
@@ -348,9 +347,9 @@ class CoupledRun:
         if self._replay_sim is None:
             sim = self.sim
             self._replay_sim = DPDSimulation(
-                sim.params, sim.box, self.system.species, dt=self.dt,
-                neighbor_settings=sim.settings, chunk_steps=1, noise=sim.noise,
-                extra_force_fn=sim.extra_force_fn, params_fn=sim.params_fn)
+                sim.params, sim.box, self.system.species, dt=self.dt, chunk_steps=1,
+                extra_force_fn=sim.extra_force_fn, params_fn=sim.params_fn,
+                **self.engine_options)
         replay = self._replay_sim
         replay.stats.extra_capacity = self.sim.stats.extra_capacity
         box = self.box

@@ -356,8 +356,24 @@ GAS_CALIBRATION_PASSES = 2
 FIXED_SHELL_MASS = 1e12
 
 
+def engine_options(config: Config, params: DPDParameters) -> dict:
+    """Keyword arguments of `dpdjax.dpd.run.DPDSimulation` from the ``[dpd]`` section:
+    neighbor settings (skin, builder), pair noise, and the shell as a wall species when
+    its mutual DPD parameters are zero (its vertex pairs then stay out of the list)."""
+    from dpdjax.dpd.neighbors import NeighborSettings
+
+    wall = ()
+    if "shell" in params.species:
+        s = params.index("shell")
+        if params.conservative[s, s] == 0 and params.dissipative[s, s] == 0:
+            wall = ("shell",)
+    return dict(neighbor_settings=NeighborSettings(skin=config.dpd["skin"],
+                                                   builder=config.dpd["neighbor_builder"]),
+                noise=config.dpd["noise"], wall_species=wall)
+
+
 def relax_around_fixed_shell(params: DPDParameters, box, species: np.ndarray,
-                             positions: np.ndarray, steps: int, dt: float, skin: float,
+                             positions: np.ndarray, steps: int, dt: float, options: dict,
                              seed: int, kT: float, chunk: int, dtype=None):
     """DPD (Eqs. 1-3, S79-S84) of unit-mass fluid beads around shell vertices at rest.
 
@@ -366,11 +382,12 @@ def relax_around_fixed_shell(params: DPDParameters, box, species: np.ndarray,
     and zero velocity (a fixed wall; no membrane force is needed). Used by the gas-count
     calibration (`build_system`) and by `dpdjax.runner.CoupledRun.relax_fluid`.
 
+    ``options`` are the engine's keyword arguments (`engine_options`).
+
     Returns:
       ``(sim, state, nbrs)`` after ``steps`` (rounded down to a multiple of ``chunk``,
       at least one chunk), so the caller can go on sampling.
     """
-    from dpdjax.dpd.neighbors import NeighborSettings
     from dpdjax.dpd.run import DPDSimulation
 
     mass = np.ones(params.n_species)
@@ -379,8 +396,7 @@ def relax_around_fixed_shell(params: DPDParameters, box, species: np.ndarray,
         mass[params.index("shell")] = FIXED_SHELL_MASS
         is_shell = species == params.index("shell")
     relax_params = dataclasses.replace(params, mass=jnp.asarray(mass, params.mass.dtype))
-    sim = DPDSimulation(relax_params, box, species, dt=dt,
-                        neighbor_settings=NeighborSettings(skin=skin), chunk_steps=chunk)
+    sim = DPDSimulation(relax_params, box, species, dt=dt, chunk_steps=chunk, **options)
     rng = np.random.default_rng(seed)
     v = rng.normal(scale=math.sqrt(kT), size=positions.shape)
     v[is_shell] = 0.0
@@ -413,7 +429,8 @@ def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.nda
     chunk = 50
     sim, state, nbrs = relax_around_fixed_shell(
         params, box, species, np.concatenate([vertices, gas]),
-        config.fluid["gas_calibration_steps"], _CALIBRATION_DT, config.dpd["skin"],
+        config.fluid["gas_calibration_steps"], _CALIBRATION_DT,
+        engine_options(config, params),
         config.system["seed"] + 104729, config.system["kT"], chunk)
     tree = cKDTree(vertices, boxsize=box)
     counts = []

@@ -40,8 +40,6 @@ __all__ = ["PairTerms", "minimum_image", "pair_terms", "scatter_pair_forces", "d
 # finite there; the slot's force is then multiplied by zero.
 _MASKED_WEIGHT = 0.5
 
-_NOISE = {"gaussian": _noise.pair_normal, "uniform": _noise.pair_uniform}
-
 
 class PairTerms(NamedTuple):
     """Per-pair quantities of one force evaluation (``P`` list slots).
@@ -170,7 +168,7 @@ def pair_terms(
     sigma = _pair_table(params.random_amplitude, si, sj, dtype)
 
     radial_velocity = jnp.sum(separation * (vi_ - vj_), axis=-1) * inverse_distance
-    xi = _NOISE[noise](seed, step, i, j, dtype)
+    xi = _noise.pair_noise(noise, seed, step, i, j, dtype)
     zero = jnp.zeros((), dtype)
     conservative = jnp.where(mask, a * w, zero)
     dissipative = jnp.where(mask, -gamma * w_dissipative * radial_velocity, zero)
@@ -201,7 +199,52 @@ def dpd_forces(
     dt: jax.Array,
     noise: str = "gaussian",
 ) -> jax.Array:
-    """``[N, 3]`` total DPD force on every bead; arguments as in `pair_terms`."""
-    terms = pair_terms(positions, velocities, species, pairs, params, box, seed, step, dt,
-                       noise)
-    return scatter_pair_forces(terms.force_vectors(), terms.i, terms.j, positions.shape[0])
+    """``[N, 3]`` total DPD force on every bead; arguments as in `pair_terms`.
+
+    The same Eqs. 1-3 as `pair_terms`, arranged for XLA's CPU backend (issue 12, measured
+    at N = 24,000 on 2 cores): positions and velocities are gathered as packed ``[N, 6]``
+    rows (a row gather is several times cheaper than six scalar gathers), the pair
+    arithmetic runs on ``[P]`` component vectors (reducing a short ``[P, 3]`` minor axis
+    is slow), and each ``[P]`` intermediate that several consumers read is materialised
+    once behind `jax.lax.optimization_barrier` (otherwise XLA fuses the whole pair
+    computation into each of the six scatters and repeats it). Together with the hash
+    noise this takes 45 ms to ~12 ms; the values agree with `pair_terms` to round-off
+    (`tests/test_dpd.py`).
+    """
+    n = positions.shape[0]
+    dtype = positions.dtype
+    i, j = pairs[0], pairs[1]
+    i_c, j_c = jnp.minimum(i, n - 1), jnp.minimum(j, n - 1)
+    box = jnp.asarray(box, dtype)
+    packed = jnp.concatenate([positions, velocities], axis=1)           # [N, 6]
+    diff = jax.lax.optimization_barrier((packed[i_c] - packed[j_c]).T)  # [6, P]
+    sep = [diff[a] - box[a] * jnp.round(diff[a] * (1.0 / box[a])) for a in range(3)]
+    r2 = sep[0] * sep[0] + sep[1] * sep[1] + sep[2] * sep[2]
+    rc = params.cutoff
+    mask = (i < n) & (j < n) & (r2 < rc * rc) & (r2 > 0)
+    r2_safe = jnp.where(mask, r2, 1.0)            # masks before sqrt and division
+    inverse_distance = jax.lax.rsqrt(r2_safe)
+    w = jnp.where(mask, 1.0 - r2_safe * inverse_distance / rc, _MASKED_WEIGHT)   # S79
+    if params.n_species == 1:
+        si = sj = None
+    else:
+        si = species.at[i].get(mode="clip")
+        sj = species.at[j].get(mode="clip")
+    w_random = _random_weight(w, params, si, sj)                         # w_R = w^k
+    a_ab = _pair_table(params.conservative, si, sj, dtype)
+    gamma = _pair_table(params.dissipative, si, sj, dtype)
+    sigma = _pair_table(params.random_amplitude, si, sj, dtype)
+    radial_velocity = (sep[0] * diff[3] + sep[1] * diff[4] + sep[2] * diff[5]) * inverse_distance
+    xi = _noise.pair_noise(noise, seed, step, i, j, dtype)
+    magnitude = (a_ab * w                                                # Eq. 1
+                 - gamma * (w_random * w_random) * radial_velocity       # Eq. 2, S80
+                 + sigma * w_random * xi * jax.lax.rsqrt(jnp.asarray(dt, dtype)))  # Eq. 3
+    scale = jax.lax.optimization_barrier(
+        jnp.where(mask, magnitude * inverse_distance, jnp.zeros((), dtype)))
+    # per component, one scatter of the 2P signed pair forces (+F on i, -F on j)
+    ends = jnp.concatenate([i, j])
+    out = []
+    for a in range(3):
+        f = scale * sep[a]
+        out.append(jnp.zeros(n, dtype).at[ends].add(jnp.concatenate([f, -f]), mode="drop"))
+    return jnp.stack(out, axis=-1)

@@ -1,22 +1,31 @@
-"""Cell-list neighbor lists for the DPD pair forces (jax-md ``partition``).
+"""Cell-list neighbor lists for the DPD pair forces (jax-md ``partition`` interface).
 
-The list is a jax-md ``partition.neighbor_list`` in ``OrderedSparse`` format: a ``[2, P]``
+The list is a jax-md ``partition.NeighborList`` in ``OrderedSparse`` format: a ``[2, P]``
 array holding each pair ``i < j`` once, padded with index ``N``. It lists every pair
 closer than ``r_c + skin`` at the positions where it was last built (its
-``reference_position``); jax-md rebuilds it inside the jit-compiled step, at a fixed
+``reference_position``); it is rebuilt inside the jit-compiled step, at a fixed
 capacity, as soon as any bead has moved more than ``skin / 2`` since then (the half-skin
 criterion: two beads that approach each other then close at most ``skin``, so no pair
 within ``r_c`` is missing). A rebuild that does not fit the capacity sets
 ``did_buffer_overflow``; the driver (`dpdjax.dpd.run`) then re-allocates and replays.
 
+Two builders sit behind the same interface (``NeighborSettings.builder``):
+
+* ``"cells"`` (default): `dpdjax.dpd.cell_list`, a sort-based cell list that never
+  materialises the candidates (~30x faster rebuilds than jax-md's at N = 24,000) and
+  keeps wall beads (the shell vertices, whose mutual DPD pairs are zero) out of the
+  candidates;
+* ``"jax-md"``: jax-md's own ``partition.neighbor_list``.
+
 Re-allocation keeps the trajectory bit for bit: `reallocate` rebuilds the list from its
 ``reference_position`` (not from the current positions), so the new list holds the same
-pairs, and the rebuild schedule is unchanged. jax-md's slot order, however, depends on
-the cell capacity (a bead's cell slot is its global sort rank modulo the capacity), and
-a floating-point sum depends on its order; so every freshly built list is put in the
-canonical order (lexicographic in ``(i, j)``, padding last) by `canonical_order`, and the
-forces are summed in an order that depends only on the pair set. `update` does this
-inside the compiled step, only on steps where jax-md actually rebuilt the list.
+pairs, and the rebuild schedule is unchanged. The ``"cells"`` builder's order is a
+function of the reference positions alone. jax-md's slot order, however, depends on the
+cell capacity (a bead's cell slot is its global sort rank modulo the capacity), and a
+floating-point sum depends on its order; so every list jax-md builds is put in the
+canonical order (lexicographic in ``(i, j)``, padding last) by `canonical_order` (a
+two-key sort of the whole list, ~70 ms at N = 24,000), only on steps where jax-md
+actually rebuilt it.
 
 Settings and their measured effect are in `experiments/bench_dpd.py` (see README).
 """
@@ -30,7 +39,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition, space
 
+from dpdjax.dpd import cell_list as _cell_list
+
 __all__ = [
+    "BUILDERS",
     "DEFAULT_SKIN",
     "DEFAULT_CAPACITY_MULTIPLIER",
     "MAX_CANDIDATE_BYTES",
@@ -82,6 +94,7 @@ class NeighborSettings:
     capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER
     max_candidate_bytes: int = MAX_CANDIDATE_BYTES
     format: str = "ordered_sparse"
+    builder: str = "cells"
 
     def __post_init__(self):
         if not (np.isfinite(self.skin) and self.skin >= 0):
@@ -92,7 +105,16 @@ class NeighborSettings:
             )
         if self.format not in _FORMATS:
             raise ValueError(f"format: {self.format!r}; allowed: {', '.join(_FORMATS)}")
+        if self.builder not in BUILDERS:
+            raise ValueError(f"neighbor_builder: {self.builder!r}; allowed: "
+                             f"{', '.join(BUILDERS)}")
+        if self.builder == "cells" and self.format != "ordered_sparse":
+            raise ValueError(f"format: {self.format!r} with neighbor_builder 'cells'; "
+                             "allowed: 'ordered_sparse'")
 
+
+# neighbor-list builders behind jax-md's NeighborListFns interface
+BUILDERS = ("cells", "jax-md")
 
 _FORMATS = {
     "ordered_sparse": partition.NeighborListFormat.OrderedSparse,
@@ -100,15 +122,22 @@ _FORMATS = {
 }
 
 
-def neighbor_list_fns(box: np.ndarray, cutoff: float, settings: NeighborSettings):
-    """jax-md ``NeighborListFns`` (cell list, half-skin rebuild, ``settings.format``).
+def neighbor_list_fns(box: np.ndarray, cutoff: float, settings: NeighborSettings,
+                      wall=None):
+    """jax-md ``NeighborListFns`` (cell list, half-skin rebuild) of ``settings.builder``.
 
     Args:
       box: ``[3]`` periodic box sides.
       cutoff: ``r_c``.
       settings: `NeighborSettings`.
+      wall: optional ``[N]`` bool mask of beads never paired with each other (the
+        ``"cells"`` builder leaves their pairs out; jax-md's lists them, and their
+        forces are zero when their DPD parameters are).
     """
     box = np.asarray(box, dtype=float)
+    if settings.builder == "cells":
+        return _cell_list.neighbor_list_fns(box, cutoff, settings.skin,
+                                            settings.capacity_multiplier, wall)
     displacement, _ = space.periodic(box)
     return partition.neighbor_list(
         displacement,
@@ -141,6 +170,8 @@ def check_capacity(positions, box, cutoff: float, settings: NeighborSettings,
     positions = np.asarray(positions)
     n = positions.shape[0]
     box = np.asarray(box, dtype=float)
+    if settings.builder == "cells":
+        return _check_pair_capacity(n, box, cutoff, settings, positions.dtype.itemsize)
     cell = cutoff + settings.skin
     per_side = _cells_per_side(box, cell)
     if np.all(per_side >= 3):
@@ -168,6 +199,29 @@ def check_capacity(positions, box, cutoff: float, settings: NeighborSettings,
     return candidates
 
 
+# bytes per pair slot of a force evaluation with the "cells" builder: the [2, P] int32
+# list, the gathered [6, P] differences, the per-pair scalars (~8 of them) and the noise
+_BYTES_PER_PAIR_INTS = 8
+_FLOATS_PER_PAIR = 16
+
+
+def _check_pair_capacity(n, box, cutoff, settings, itemsize) -> int:
+    """The ``"cells"`` builder needs no candidate buffer; its ``[2, P]`` list and the
+    per-pair arrays of a force evaluation must fit int32 indexing and the memory limit."""
+    volume = float(np.prod(box))
+    shell = 4.0 / 3.0 * np.pi * (cutoff + settings.skin) ** 3
+    pairs = int(0.5 * n * (n / volume) * shell * settings.capacity_multiplier)
+    pair_bytes = pairs * (_BYTES_PER_PAIR_INTS + _FLOATS_PER_PAIR * itemsize)
+    if pairs > _MAX_INT32 or pair_bytes > settings.max_candidate_bytes:
+        allowed = min(_MAX_INT32, settings.max_candidate_bytes // (
+            _BYTES_PER_PAIR_INTS + _FLOATS_PER_PAIR * itemsize))
+        raise ValueError(
+            f"density: {n / volume:.3g} beads per r_c^3 ({n} beads) needs ~{pairs:.3g} "
+            f"neighbor pairs within r_c + skin = {cutoff + settings.skin:.3g} "
+            f"({pair_bytes / 2**30:.3g} GiB); allowed: at most {allowed:.3g} pairs")
+    return pairs
+
+
 def canonical_order(idx: jax.Array) -> jax.Array:
     """``[2, P]`` pair list sorted lexicographically by ``(idx[0], idx[1])``.
 
@@ -186,11 +240,14 @@ class PairList:
         positions, in canonical order, padded with ``N``.
       neighbors: the jax-md ``NeighborList`` (format of ``NeighborSettings.format``).
       pair_overflow: ``[]`` bool, set when a dense list held more pairs than ``P``.
+      sort: static; True when ``idx`` is ``neighbors.idx`` put in canonical order
+        (jax-md's builder), False when it is ``neighbors.idx`` itself (``"cells"``).
     """
 
     idx: jax.Array
     neighbors: partition.NeighborList
     pair_overflow: jax.Array
+    sort: bool = True
 
     @property
     def reference_position(self) -> jax.Array:
@@ -206,7 +263,7 @@ class PairList:
 
 
 jax.tree_util.register_dataclass(
-    PairList, data_fields=["idx", "neighbors", "pair_overflow"], meta_fields=[]
+    PairList, data_fields=["idx", "neighbors", "pair_overflow"], meta_fields=["sort"]
 )
 
 
@@ -227,9 +284,11 @@ def dense_to_pairs(dense: jax.Array, capacity: int) -> tuple[jax.Array, jax.Arra
     return pairs[:, :capacity], jnp.sum(keep) > capacity
 
 
-def _pairs(neighbors, capacity: int | None):
+def _pairs(neighbors, capacity: int | None, canonical: bool = True):
     if neighbors.format is partition.NeighborListFormat.Dense:
         return dense_to_pairs(neighbors.idx, capacity)
+    if not canonical:       # the "cells" builder: its order is already canonical
+        return neighbors.idx, jnp.zeros((), bool)
     return canonical_order(neighbors.idx), jnp.zeros((), bool)
 
 
@@ -237,6 +296,8 @@ def update(pair_list: PairList, positions: jax.Array) -> PairList:
     """jax-md's in-step update (rebuild if a bead moved > skin / 2), pairs re-derived
     (canonical order) only on steps where jax-md actually rebuilt the list."""
     new = pair_list.neighbors.update(positions)
+    if not pair_list.sort:
+        return PairList(new.idx, new, pair_list.pair_overflow, False)
     rebuilt = jnp.any(new.reference_position != pair_list.reference_position)
     capacity = pair_list.idx.shape[1]
     idx, overflow = jax.lax.cond(rebuilt, lambda nb: _pairs(nb, capacity),
@@ -252,6 +313,9 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
     extra_capacity``, as jax-md sizes its own sparse lists.
     """
     neighbors = fns.allocate(positions, extra_capacity=extra_capacity)
+    if _cell_list.is_cell_list(neighbors):
+        return PairList(neighbors.idx, neighbors, neighbors.did_buffer_overflow.astype(bool),
+                        False)
     capacity = None
     if neighbors.format is partition.NeighborListFormat.Dense:
         n = positions.shape[0]

@@ -28,6 +28,7 @@ import numpy as np
 from dpdjax import integrate, observables
 from dpdjax.dpd import forces as _forces
 from dpdjax.dpd import neighbors as _neighbors
+from dpdjax.dpd import noise as _noise
 from dpdjax.dpd.species import DPDParameters, validate_box
 
 __all__ = ["RunStats", "DPDSimulation", "random_fluid"]
@@ -93,6 +94,26 @@ def _bead_masses(params: DPDParameters, species, n: int) -> jax.Array:
     return params.mass[jnp.asarray(species)]
 
 
+def _wall_mask(params: DPDParameters, species, wall_species) -> np.ndarray | None:
+    """``[N]`` bool mask of the beads of ``wall_species`` (checked: zero mutual a, gamma)."""
+    if not wall_species:
+        return None
+    ids = [params.index(name) for name in wall_species]
+    a = np.asarray(params.conservative)
+    gamma = np.asarray(params.dissipative)
+    for s in ids:
+        for t in ids:
+            if a[s, t] != 0 or gamma[s, t] != 0:
+                raise ValueError(
+                    f"wall_species: {params.species[s]}-{params.species[t]} pairs have "
+                    f"a = {a[s, t]:g}, gamma = {gamma[s, t]:g}; allowed: species whose "
+                    "mutual a and gamma are 0")
+    if species is None:
+        raise ValueError("wall_species: needs per-bead species ids; allowed: an [N] int "
+                         "array with wall_species")
+    return np.isin(np.asarray(species), ids)
+
+
 class DPDSimulation:
     """A DPD fluid (plus optional extra force terms) in a periodic box.
 
@@ -115,6 +136,12 @@ class DPDSimulation:
         force evaluated at ``step`` (a protocol that changes ``a_ab`` step by step, e.g.
         `dpdjax.protocols.PressureSchedule.params_fn`). It must depend on the step only,
         so that a restart or a replay reproduces the run.
+      wall_species: names of species whose mutual pairs carry no DPD force (``a`` and
+        ``gamma`` zero between any two of them, e.g. the shell vertices, held together by
+        the membrane energy instead): the ``"cells"`` neighbor builder leaves those pairs
+        out of the list, and the cell capacity is set by the fluid alone. Their mutual
+        ``a``, ``gamma`` are then fixed at zero (not differentiable, not changed by
+        ``params_fn``).
 
     Every chunk also returns the largest displacement any bead made in any one of its
     steps (``last_max_move`` after `run`, the maximum over the call), exact per step.
@@ -134,6 +161,7 @@ class DPDSimulation:
         sample_fn: SampleFn | str | None = None,
         sample_every: int = 1,
         params_fn: Callable[[DPDParameters, jax.Array], DPDParameters] | None = None,
+        wall_species: tuple[str, ...] = (),
     ):
         self.box = validate_box(box, params.cutoff)
         if params.n_species > 1 and species is None:
@@ -148,8 +176,8 @@ class DPDSimulation:
         if chunk_steps < 1 or chunk_steps % sample_every:
             raise ValueError(f"chunk_steps: {chunk_steps}; allowed: a positive multiple of "
                              f"sample_every = {sample_every}")
-        if noise not in ("gaussian", "uniform"):
-            raise ValueError(f"noise: {noise!r}; allowed: 'gaussian', 'uniform'")
+        if noise not in _noise.NOISE_KINDS:
+            raise ValueError(f"noise: {noise!r}; allowed: {', '.join(_noise.NOISE_KINDS)}")
         self.params = params
         self.species = None if species is None else jnp.asarray(species)
         self.dt = float(dt)
@@ -163,8 +191,10 @@ class DPDSimulation:
         self.sample_every = int(sample_every)
         self.params_fn = params_fn
         self.last_max_move = 0.0
+        self.wall_species = tuple(wall_species)
+        wall = _wall_mask(params, species, self.wall_species)
         self.neighbor_fns = _neighbors.neighbor_list_fns(self.box, params.cutoff,
-                                                         neighbor_settings)
+                                                         neighbor_settings, wall)
         self.stats = RunStats()
         self._chunk = jax.jit(self._run_chunk, static_argnames=("n_steps",))
 
