@@ -23,7 +23,7 @@ from dpdjax.dpd import (
     water_parameters,
 )
 from dpdjax.dpd.neighbors import NeighborSettings, check_capacity
-from dpdjax.dpd.noise import pair_noise
+from dpdjax.dpd.noise import NOISE_KINDS, pair_noise
 from dpdjax.dpd.run import DPDSimulation, random_fluid
 
 DT = 0.01
@@ -100,7 +100,9 @@ def test_noise_is_pair_symmetric_and_keyed_on_indices_not_slots():
     i = jnp.asarray(rng.integers(0, 10_000, 50_000))
     j = jnp.asarray(rng.integers(0, 10_000, 50_000))
     for dtype in (jnp.float32, jnp.float64):
-        for draw in (pair_normal, pair_uniform):
+        for kind in NOISE_KINDS:
+            def draw(seed, step, i, j, dtype):
+                return pair_noise(kind, seed, step, i, j, dtype)
             a = draw(7, 11, i, j, dtype)
             # exact symmetry xi_ij == xi_ji (bitwise)
             np.testing.assert_array_equal(a, draw(7, 11, j, i, dtype))
@@ -108,27 +110,49 @@ def test_noise_is_pair_symmetric_and_keyed_on_indices_not_slots():
             # a permuted list gives the permuted numbers: no dependence on the slot
             perm = rng.permutation(i.shape[0])
             np.testing.assert_array_equal(a[perm], draw(7, 11, i[perm], j[perm], dtype))
-    # new numbers at every step and seed
-    a = pair_normal(7, 11, i, j, jnp.float64)
-    for other in (pair_normal(7, 12, i, j, jnp.float64), pair_normal(8, 11, i, j, jnp.float64)):
-        assert float(jnp.mean(a == other)) < 1e-3
+            # new numbers at every step and seed
+            a = draw(7, 11, i, j, jnp.float64)
+            for other in (draw(7, 12, i, j, jnp.float64), draw(8, 11, i, j, jnp.float64)):
+                assert float(jnp.mean(a == other)) < 1e-3
 
 
-def test_noise_moments():
+@pytest.mark.parametrize("kind", sorted(NOISE_KINDS))
+def test_noise_moments(kind):
     # 400k draws: the standard error of the mean is 1/sqrt(4e5) = 1.6e-3, of the variance
     # sqrt(2/4e5) = 2.2e-3 (normal); 5 standard errors leaves a 1e-6 false-alarm rate.
     n = 400_000
     i = jnp.arange(n) % 631
     j = jnp.arange(n) // 631 + 631
-    for draw in (pair_normal, pair_uniform):
-        xi = np.asarray(draw(3, 5, i, j, jnp.float64))
-        assert abs(xi.mean()) < 5 * 1.6e-3
-        assert abs(xi.var() - 1.0) < 5 * 2.2e-3
-        # consecutive steps are uncorrelated
-        nxt = np.asarray(draw(3, 6, i, j, jnp.float64))
-        assert abs(np.mean(xi * nxt)) < 5 * 1.6e-3
-    xi = np.asarray(pair_normal(3, 5, i, j, jnp.float64))
-    assert abs(np.mean(xi**4) - 3.0) < 5 * np.sqrt(96 / n)  # Gaussian kurtosis
+    xi = np.asarray(pair_noise(kind, 3, 5, i, j, jnp.float64))
+    assert abs(xi.mean()) < 5 * 1.6e-3
+    assert abs(xi.var() - 1.0) < 5 * 2.2e-3
+    if kind.endswith("gaussian"):   # Gaussian kurtosis 3 (standard error sqrt(96 / n))
+        assert abs(np.mean(xi**4) - 3.0) < 5 * np.sqrt(96 / n)
+    else:                           # uniform on [-sqrt 3, sqrt 3): kurtosis 9/5
+        assert abs(np.mean(xi**4) - 1.8) < 5 * np.sqrt((27 / 7 - 1.8**2) / n)
+    # The same 5-standard-error bound (1 / sqrt(n) for a product of independent unit
+    # variables) on the correlations a pair-keyed hash could leak: consecutive steps,
+    # consecutive seeds, neighbouring pairs (j + 1, i + 1) and the swapped roles of the
+    # two indices ((i, j) against (j', i') with the same numbers in the other word).
+    bound = 5 / np.sqrt(n)
+    others = {
+        "next step": pair_noise(kind, 3, 6, i, j, jnp.float64),
+        "next seed": pair_noise(kind, 4, 5, i, j, jnp.float64),
+        "j + 1": pair_noise(kind, 3, 5, i, j + 1, jnp.float64),
+        "i + 1": pair_noise(kind, 3, 5, i + 1, j, jnp.float64),
+        "swapped words": pair_noise(kind, 3, 5, i + 631, j - 631, jnp.float64),
+    }
+    for name, other in others.items():
+        assert abs(np.mean(xi * np.asarray(other))) < bound, name
+    # a pair's two directions draw the same number, bit for bit
+    np.testing.assert_array_equal(xi, np.asarray(pair_noise(kind, 3, 5, j, i, jnp.float64)))
+
+
+def test_noise_kind_is_checked():
+    with pytest.raises(ValueError, match="^noise: 'normal'; allowed"):
+        pair_noise("normal", 0, 0, jnp.arange(2), jnp.arange(2), jnp.float64)
+    with pytest.raises(ValueError, match="^noise: 'normal'; allowed"):
+        DPDSimulation(water_parameters(), 5.0, noise="normal")
 
 
 # ---------------------------------------------------------------- forces

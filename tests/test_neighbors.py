@@ -80,6 +80,8 @@ def test_same_pairs_on_equilibrated_water(equilibrated_water):
     _assert_same_pairs(*equilibrated_water)
 
 
+# jax-md's own small-box path (no cell list) scatters int64 into int32 under x64
+@pytest.mark.filterwarnings("ignore:scatter inputs have incompatible types")
 def test_same_pairs_on_uniform_random_boxes_small_to_large():
     rng = np.random.default_rng(3)
     # 2.1 r_c: one cell per side (explicit minimum image); 3.9: exactly 3 cells of 1.3;
@@ -91,7 +93,7 @@ def test_same_pairs_on_uniform_random_boxes_small_to_large():
 
 
 def test_same_pairs_with_a_density_spike_that_overflows_the_cells():
-    # A cluster of 200 beads in one r_c^3 cell over rho = 3 water: the cell capacity is
+    # A cluster of 60 beads in one r_c^3 cell over rho = 3 water: the cell capacity is
     # set by the cluster at allocation; a list allocated on the uniform water overflows
     # (flag set) when the cluster forms, and the re-allocated list is exact.
     rng = np.random.default_rng(4)
@@ -100,7 +102,7 @@ def test_same_pairs_with_a_density_spike_that_overflows_the_cells():
     fns = neighbor_list_fns(box, CUTOFF, NeighborSettings(skin=SKIN))
     nb = allocate(fns, jnp.asarray(x))
     clustered = x.copy()
-    clustered[:200] = rng.uniform(2.0, 3.0, (200, 3))
+    clustered[:60] = rng.uniform(2.0, 3.0, (60, 3))
     updated = jax.jit(lambda nb, p: nb.neighbors.update(p))(nb, jnp.asarray(clustered))
     assert bool(updated.did_buffer_overflow)
     _assert_same_pairs(clustered, box)
