@@ -1,24 +1,33 @@
-"""Benchmark of the DPD engine (issue 4, item 8): particle-steps per second.
+"""Benchmark of the DPD engine (issues 4 and 12): particle-steps per second vs LAMMPS.
 
 Pure DPD water, rho = 3, a = 25, gamma = 4.5, k_BT = 1, r_c = 1, at dt = 0.01 and at the
-paper's dt = 1e-4 (Table S2), float32 and float64; N = 24,000 (and 3,000; 192,000 with
---large). Each throughput is the median over --repeats timed runs of --steps steps on an
-equilibrated box. The time is split into neighbor-list work (measured cost of one jax-md
-rebuild x the number of rebuilds the run did) and force evaluation (measured cost of one
-DPD force evaluation x steps); the rest is integrator, list checks and host overhead.
+paper's dt = 1e-4 (Table S2), float32 and float64; N = 3,000, 24,000 and 192,000. Each
+throughput is the median over --repeats timed runs of --steps steps on an equilibrated
+box, with the engine's defaults (the "cells" neighbor builder, skin 0.3, MurmurHash3
+Gaussian pair noise). The time is split into neighbor-list work (the measured cost of
+one rebuild x the number of rebuilds the run did), force evaluation (the measured cost
+of one DPD force evaluation x steps) and the rest (integrator, list checks, host).
 
-With --lammps (default on) the same box runs in LAMMPS (pair_style dpd, 2 OpenMP
-threads, neighbor skin 0.3, velocity-Verlet) in the same benchmark run, and the ratio
-jax / LAMMPS is printed. --tune measures the jax-md neighbor-list settings (skin,
-capacity multiplier, rebuild rule, format) at N = 24,000.
+With LAMMPS installed (``pip install '.[bench]'``) the same box runs in LAMMPS
+(``pair_style dpd``, 2 OpenMP threads, neighbor skin 0.3, velocity-Verlet) in the same
+benchmark run, and the ratio dpdjax / LAMMPS is printed.
 
-Usage: python experiments/bench_dpd.py [--quick] [--large] [--tune] [--no-lammps]
+--variants: at N = 24,000, float32, the builders (cells, jax-md) and the noise kinds
+(hash and Threefry, Gaussian and uniform) and skins, one at a time from the defaults.
+--emb: the Table S3 EMB coupled box (configs/emb.toml: level-4 shell, gas, water, 48,446
+beads) in float32 and float64, steps/s of the compiled coupled step.
+--gpu: the GPU section, for one prepared command on a GPU machine: N from 24,000 to
+1,536,000 (float32, dt = 0.01 and 1e-4), particle-steps/s per N; no LAMMPS.
+
+Usage: python experiments/bench_dpd.py [--quick] [--variants] [--emb] [--gpu]
+       [--no-lammps] [--repeats R]
 Writes out/bench_dpd.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import subprocess
@@ -38,6 +47,7 @@ from dpdjax.dpd.run import DPDSimulation, random_fluid  # noqa: E402
 
 DENSITY = 3.0
 OUT = Path("out")
+STEPS = {0.01: 100, 1e-4: 200}
 
 
 def _median_time(fn, repeats):
@@ -49,29 +59,29 @@ def _median_time(fn, repeats):
     return float(np.median(times))
 
 
-def equilibrated(n, dtype, settings, seed=0, steps=200):
-    """An equilibrated water box of n beads (dt = 0.01 warm-up) and its simulation."""
+def equilibrated(n, dtype, seed=0, steps=200):
+    """An equilibrated water box of n beads (dt = 0.01 warm-up): (params, box, state)."""
     params = water_parameters()
     side = (n / DENSITY) ** (1 / 3)
     box = np.full(3, side)
-    sim = DPDSimulation(params, box, dt=0.01, chunk_steps=steps, neighbor_settings=settings)
+    sim = DPDSimulation(params, box, dt=0.01, chunk_steps=steps)
     x, v = random_fluid(jax.random.key(seed), n, box, params, dtype=dtype)
     state, nbrs = sim.init(x, v, seed=seed)
     state, nbrs, _ = sim.run(state, nbrs, steps)
     return params, box, state
 
 
-def measure(n, dtype, dt, steps, repeats, settings=nbmod.NeighborSettings(), noise="gaussian",
-            warm=None):
-    """Throughput and time split of one configuration."""
-    params, box, state = warm or equilibrated(n, dtype, settings)
+def measure(warm, dt, steps, repeats, settings=nbmod.NeighborSettings(), noise="gaussian"):
+    """Throughput and time split of one configuration on an equilibrated box."""
+    params, box, state = warm
+    n = state.positions.shape[0]
+    dtype = state.positions.dtype
     sim = DPDSimulation(params, box, dt=dt, chunk_steps=steps, neighbor_settings=settings,
                         noise=noise)
     nbrs = sim.allocate(state.positions)
     s, nb, _ = sim.run(state, nbrs, steps)          # compile + warm
     jax.block_until_ready(s.positions)
-    rebuilds0 = sim.stats.rebuilds
-    realloc0 = sim.stats.reallocations
+    rebuilds0, realloc0 = sim.stats.rebuilds, sim.stats.reallocations
     t_run = _median_time(lambda: sim.run(state, nbrs, steps)[0].positions, repeats)
     rebuilds = (sim.stats.rebuilds - rebuilds0) / repeats
     pp = params.astype(dtype)
@@ -81,13 +91,12 @@ def measure(n, dtype, dt, steps, repeats, settings=nbmod.NeighborSettings(), noi
     t_force = _median_time(lambda: force(state.positions, state.velocities, nbrs.idx),
                            max(repeats, 5))
     update = jax.jit(nbmod.update)
-    moved = jnp.mod(state.positions + settings.skin, jnp.asarray(box, dtype))  # forces a rebuild
+    moved = jnp.mod(state.positions + settings.skin, jnp.asarray(box, dtype))  # rebuilds
     jax.block_until_ready(update(nbrs, moved).idx)
     t_rebuild = _median_time(lambda: update(nbrs, moved).idx, 3)
     return {
         "n": n, "dtype": jnp.dtype(dtype).name, "dt": dt, "steps": steps,
-        "skin": settings.skin, "capacity_multiplier": settings.capacity_multiplier,
-        "noise": noise,
+        "builder": settings.builder, "skin": settings.skin, "noise": noise,
         "seconds": t_run, "particle_steps_per_s": n * steps / t_run,
         "rebuilds": rebuilds, "reallocations": sim.stats.reallocations - realloc0,
         "rebuild_s": t_rebuild, "force_s": t_force,
@@ -157,112 +166,137 @@ def lammps(n, dt, steps, repeats, threads=2):
             "particle_steps_per_s": n * steps / seconds}
 
 
+HEADER = ("| N | dtype | dt | dpdjax p-steps/s | rebuilds/step | rebuild ms | force ms | "
+          "nbr share | force share | rest | LAMMPS p-steps/s | dpdjax/LAMMPS |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|")
+
+
 def _row(r, lmp=None):
     ratio = f"{r['particle_steps_per_s'] / lmp['particle_steps_per_s']:.2f}" if lmp else "-"
     lps = f"{lmp['particle_steps_per_s']:.3g}" if lmp else "-"
-    return (f"| {r['n']:>7} | {r['dtype']:>7} | {r['dt']:<6g} | {r['particle_steps_per_s']:9.3g} "
-            f"| {r['rebuilds'] / r['steps']:.3f} | {1e3 * r['rebuild_s']:7.1f} | "
-            f"{1e3 * r['force_s']:6.1f} | {100 * r['neighbor_fraction']:4.0f}% | "
-            f"{100 * r['force_fraction']:4.0f}% | {lps} | {ratio} |")
-
-
-HEADER = ("| N | dtype | dt | particle-steps/s | rebuilds/step | rebuild ms | force ms | "
-          "nbr share | force share | LAMMPS p-steps/s | jax/LAMMPS |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|")
+    rest = 1.0 - r["neighbor_fraction"] - r["force_fraction"]
+    return (f"| {r['n']:,} | {r['dtype']} | {r['dt']:g} | {r['particle_steps_per_s']:.3g} "
+            f"| {r['rebuilds'] / r['steps']:.3f} | {1e3 * r['rebuild_s']:.1f} | "
+            f"{1e3 * r['force_s']:.1f} | {100 * r['neighbor_fraction']:.0f}% | "
+            f"{100 * r['force_fraction']:.0f}% | {100 * rest:.0f}% | {lps} | {ratio} |")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="N = 3,000 and 24,000 float32 only")
-    ap.add_argument("--large", action="store_true", help="add N = 192,000")
-    ap.add_argument("--tune", action="store_true", help="neighbor-list tuning table")
+    ap.add_argument("--quick", action="store_true", help="N = 3,000 and 24,000, float32")
+    ap.add_argument("--variants", action="store_true", help="builders, noise kinds, skins")
+    ap.add_argument("--emb", action="store_true", help="Table S3 EMB coupled box")
+    ap.add_argument("--gpu", action="store_true", help="GPU section (N to 1.5 M)")
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     OUT.mkdir(exist_ok=True)
-    print(f"jax {jax.__version__}, {os.cpu_count()} CPUs, load average {os.getloadavg()}")
-    steps = {0.01: 100, 1e-4: 200}
-    configs = []
-    sizes = [3_000, 24_000] + ([192_000] if args.large else [])
-    dtypes = [jnp.float32] if args.quick else [jnp.float32, jnp.float64]
-    for n in sizes:
-        for dtype in dtypes:
-            for dt in (0.01, 1e-4):
-                if n != 24_000 and dt != 0.01 and args.quick:
-                    continue
-                configs.append((n, dtype, dt))
-    results, lammps_results = [], {}
-    warm = {}
-    for n, dtype, dt in configs:
-        key = (n, jnp.dtype(dtype).name)
-        if key not in warm:
-            warm[key] = equilibrated(n, dtype, nbmod.NeighborSettings())
-        s = steps[dt] if n < 192_000 else steps[dt] // 5
-        r = measure(n, dtype, dt, s, args.repeats, warm=warm[key])
-        if not args.no_lammps and (n, dt) not in lammps_results:
-            lammps_results[(n, dt)] = lammps(n, dt, s, args.repeats)
-        results.append(r)
-        print(_row(r, lammps_results.get((n, dt))), flush=True)
-    print("\n" + HEADER)
-    for r in results:
-        print(_row(r, lammps_results.get((r["n"], r["dt"]))))
-    report = {"load_average": os.getloadavg(), "results": results,
-              "lammps": [v for v in lammps_results.values() if v]}
-    if args.tune:
-        report["tuning"] = tune(args.repeats)
+    print(f"jax {jax.__version__}, devices {jax.devices()}, {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()}", flush=True)
+    report = {"load_average_start": os.getloadavg()}
+    if args.gpu:
+        report["gpu"] = gpu_section(args.repeats)
+    else:
+        report.update(water_section(args))
+        if args.variants:
+            report["variants"] = variants(args.repeats)
+        if args.emb:
+            report["emb"] = emb_box(args.repeats)
+    report["load_average_end"] = os.getloadavg()
+    print(f"load average at the end {os.getloadavg()}")
     (OUT / "bench_dpd.json").write_text(json.dumps(report, indent=1))
 
 
-def tune(repeats, n=24_000):
-    """Neighbor-list settings at N = 24,000, float32, dt = 0.01."""
-    print("\nTuning at N = 24,000, float32, dt = 0.01 (50 steps)")
-    print("| setting | particle-steps/s | rebuilds/step | rebuild ms | force ms | slots |")
-    print("|---|---|---|---|---|---|")
+def water_section(args):
+    sizes = [3_000, 24_000] + ([] if args.quick else [192_000])
+    dtypes = [jnp.float32] if args.quick else [jnp.float32, jnp.float64]
+    results, lammps_results = [], {}
+    print("\n" + HEADER)
+    for n in sizes:
+        for dtype in dtypes:
+            warm = equilibrated(n, dtype)
+            for dt in (0.01, 1e-4):
+                steps = STEPS[dt] if n < 192_000 else STEPS[dt] // 4
+                r = measure(warm, dt, steps, args.repeats)
+                if not args.no_lammps and (n, dt) not in lammps_results:
+                    lammps_results[(n, dt)] = lammps(n, dt, steps, args.repeats)
+                results.append(r)
+                print(_row(r, lammps_results.get((n, dt))), flush=True)
+    return {"results": results, "lammps": [v for v in lammps_results.values() if v]}
+
+
+def variants(repeats, n=24_000):
+    """One setting at a time from the defaults, N = 24,000, float32."""
+    print(f"\nVariants at N = {n:,}, float32 (one change at a time from the defaults)")
+    print("| variant | dt | p-steps/s | rebuilds/step | rebuild ms | force ms | slots |")
+    print("|---|---|---|---|---|---|---|")
+    warm = equilibrated(n, jnp.float32)
+    default = nbmod.NeighborSettings()
     rows = []
-    variants = [("skin 0.3, x1.25, ordered_sparse (default)", nbmod.NeighborSettings(),
-                 "gaussian")]
-    variants += [("no skin, rebuild every step", nbmod.NeighborSettings(skin=0.0), "gaussian")]
-    variants += [(f"skin {s}", nbmod.NeighborSettings(skin=s), "gaussian")
-                 for s in (0.15, 0.5, 0.8)]
-    variants += [(f"capacity x{c}", nbmod.NeighborSettings(capacity_multiplier=c), "gaussian")
-                 for c in (1.1, 1.5)]
-    variants += [("dense jax-md search", nbmod.NeighborSettings(format="dense"), "gaussian")]
-    variants += [("uniform noise", nbmod.NeighborSettings(), "uniform")]
-    warm = equilibrated(n, jnp.float32, nbmod.NeighborSettings())
-    for name, settings, noise in variants:
-        r = measure(n, jnp.float32, 0.01, 50, repeats, settings, noise, warm=warm)
-        r["setting"] = name
-        rows.append(r)
-        print(f"| {name} | {r['particle_steps_per_s']:.3g} | {r['rebuilds'] / 50:.3f} | "
-              f"{1e3 * r['rebuild_s']:.0f} | {1e3 * r['force_s']:.1f} | {r['list_slots']} |",
-              flush=True)
-    rows.append(_format_costs(n, repeats))
+    cases = [("defaults (cells, skin 0.3, hash Gaussian)", default, "gaussian"),
+             ("jax-md builder", dataclasses.replace(default, builder="jax-md"), "gaussian"),
+             ("Threefry Gaussian noise", default, "threefry-gaussian"),
+             ("hash uniform noise", default, "uniform")]
+    cases += [(f"skin {s}", dataclasses.replace(default, skin=s), "gaussian")
+              for s in (0.1, 0.2, 0.4)]
+    for name, settings, noise in cases:
+        for dt in (0.01, 1e-4):
+            r = measure(warm, dt, STEPS[dt] // 2, repeats, settings, noise)
+            r["variant"] = name
+            rows.append(r)
+            print(f"| {name} | {dt:g} | {r['particle_steps_per_s']:.3g} | "
+                  f"{r['rebuilds'] / r['steps']:.3f} | {1e3 * r['rebuild_s']:.1f} | "
+                  f"{1e3 * r['force_s']:.1f} | {r['list_slots']:,} |", flush=True)
     return rows
 
 
-def _format_costs(n, repeats):
-    """One rebuild in each jax-md format (and without the canonical sort), float32."""
-    from jax_md import partition, space
+def emb_box(repeats, chunk=50):
+    """The Table S3 EMB box of configs/emb.toml (48,446 beads), steps/s of the coupled
+    step in float32 and float64 (gas count fixed at the calibrated 481; the fluid is
+    relaxed as in a real run)."""
+    from dpdjax.config import load_config
+    from dpdjax.runner import CoupledRun
+    from dpdjax.system import build_system
 
-    params, box, state = equilibrated(n, jnp.float32, nbmod.NeighborSettings())
-    displacement, _ = space.periodic(box)
-    moved = jnp.mod(state.positions + 0.3, jnp.asarray(box, jnp.float32))
-    out = {"setting": "formats (rebuild ms)"}
-    for fmt in ("Dense", "Sparse", "OrderedSparse"):
-        fns = partition.neighbor_list(displacement, box, 1.0, dr_threshold=0.3,
-                                      format=getattr(partition.NeighborListFormat, fmt))
-        nb = fns.allocate(state.positions)
-        upd = jax.jit(lambda nb, x: nb.update(x))
-        jax.block_until_ready(upd(nb, moved).idx)
-        out[fmt] = 1e3 * _median_time(lambda: upd(nb, moved).idx, repeats)
-    idx = nbmod.allocate(nbmod.neighbor_list_fns(box, 1.0, nbmod.NeighborSettings()),
-                         state.positions).idx
-    sort = jax.jit(nbmod.canonical_order)
-    jax.block_until_ready(sort(idx))
-    out["canonical_sort"] = 1e3 * _median_time(lambda: sort(idx), repeats)
-    print("rebuild ms by format: " + ", ".join(f"{k} {v:.0f}" for k, v in out.items()
-                                                if k != "setting"))
-    return out
+    print("\nTable S3 EMB coupled box (configs/emb.toml), dt = 1e-4")
+    print("| dtype | beads | steps/s | particle-steps/s | rebuilds/step | slots |")
+    print("|---|---|---|---|---|---|")
+    rows = []
+    for dtype in ("float32", "float64"):
+        config = load_config("configs/emb.toml").replace_run(dtype=dtype,
+                                                             chunk_steps=chunk)
+        system, x, v = build_system(config, gas_count=481)
+        run = CoupledRun(system)
+        state, nbrs = run.start(x, v)
+        state, nbrs, _ = run.sim.run(state, nbrs, chunk)     # compile
+        r0 = run.sim.stats.rebuilds
+        t = _median_time(lambda: run.sim.run(state, nbrs, chunk)[0].positions, repeats)
+        rebuilds = (run.sim.stats.rebuilds - r0) / repeats / chunk
+        n = system.n_beads
+        row = {"dtype": dtype, "beads": n, "steps_per_s": chunk / t,
+               "particle_steps_per_s": n * chunk / t, "rebuilds_per_step": rebuilds,
+               "slots": int(nbrs.idx.shape[1])}
+        rows.append(row)
+        print(f"| {dtype} | {n:,} | {row['steps_per_s']:.1f} | "
+              f"{row['particle_steps_per_s']:.3g} | {rebuilds:.3f} | {row['slots']:,} |",
+              flush=True)
+    return rows
+
+
+def gpu_section(repeats):
+    """Particle-steps/s from N = 24,000 to 1,536,000 (float32), for a GPU machine."""
+    print("\n| N | dt | particle-steps/s | rebuilds/step | rebuild ms | force ms |")
+    print("|---|---|---|---|---|---|")
+    rows = []
+    for n in (24_000, 96_000, 384_000, 1_536_000):
+        warm = equilibrated(n, jnp.float32)
+        for dt in (0.01, 1e-4):
+            r = measure(warm, dt, STEPS[dt], repeats)
+            rows.append(r)
+            print(f"| {n:,} | {dt:g} | {r['particle_steps_per_s']:.3g} | "
+                  f"{r['rebuilds'] / r['steps']:.3f} | {1e3 * r['rebuild_s']:.1f} | "
+                  f"{1e3 * r['force_s']:.2f} |", flush=True)
+    return rows
 
 
 if __name__ == "__main__":

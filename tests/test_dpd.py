@@ -428,3 +428,38 @@ def test_msd_grows_and_momentum_stays_zero(equilibrium_run):
     assert np.all(np.diff(msd[::100]) > 0)
     # momentum of the initial state is zero; float64 round-off only
     assert np.max(np.abs(samples["momentum"])) < 1e-10
+
+
+@pytest.mark.parametrize("builder", ["cells", "jax-md"])
+def test_gradient_of_a_short_run_matches_finite_differences(builder):
+    # d<KE after 30 steps>/d(a, gamma) through the compiled chunk (neighbor rebuilds
+    # included) vs central differences. The builders are index work on the reference
+    # positions: the gradient flows through the positions gathered for the listed pairs,
+    # and a rebuild only changes which pairs beyond r_c are listed (zero force), so the
+    # trajectory is smooth in the parameters. Central differences with h = 1e-4 (relative)
+    # have truncation error ~h^2 ~ 1e-8 and round-off ~1e-16 / 1e-4 ~ 1e-12 relative: the
+    # 1e-6 tolerance leaves two orders of magnitude.
+    sim, x, v = _water_box(4.0, seed=21, chunk_steps=30,
+                           neighbor_settings=NeighborSettings(builder=builder))
+    state, nbrs = sim.init(x, v, seed=22)
+    dt = jnp.asarray(DT)
+
+    def kinetic(a, gamma):
+        params = dataclasses.replace(sim.params,
+                                     conservative=jnp.full_like(sim.params.conservative, a),
+                                     dissipative=jnp.full_like(sim.params.dissipative, gamma))
+        end = sim._chunk(state, nbrs, params, None, dt, n_steps=30)[0]
+        return 0.5 * jnp.mean(jnp.sum(end.velocities**2, axis=-1))
+
+    a0, g0 = 25.0, 4.5
+    grad = jax.grad(kinetic, argnums=(0, 1))(a0, g0)
+    for k, (value, g) in enumerate(zip((a0, g0), grad)):
+        h = 1e-4 * value
+        args = [a0, g0]
+        args[k] = value + h
+        up = kinetic(*args)
+        args[k] = value - h
+        down = kinetic(*args)
+        fd = (up - down) / (2 * h)
+        assert float(g) == pytest.approx(float(fd), rel=1e-6), (k, float(g), float(fd))
+        assert abs(float(g)) > 1e-4     # a real dependence, not 0 == 0

@@ -272,6 +272,29 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
     return jnp.stack([first, second]), n_pairs, jnp.max(occupancy[: n_cells])
 
 
+def _count_pairs(positions: np.ndarray, box: np.ndarray, cutoff: float, wall) -> int:
+    """Pairs within ``cutoff`` (minimum image), wall-wall pairs excluded: host k-d tree,
+    to size the pair buffer at allocation without compiling a counting pass."""
+    from scipy.spatial import cKDTree
+
+    wrapped = np.mod(positions, box)
+    wrapped[wrapped >= box] = 0.0          # float round-off at the upper face
+    if np.any(box < 2.0 * cutoff):         # the tree's periodic metric needs box > 2 r
+        found = []
+        for start in range(0, len(wrapped), 512):          # rows in blocks: O(512 N)
+            d = wrapped[start:start + 512, None, :] - wrapped[None, :, :]
+            d -= box * np.round(d / box)
+            a, b = np.nonzero(np.sum(d * d, axis=-1) < cutoff * cutoff)
+            a = a + start
+            found.append(np.stack([a[a < b], b[a < b]], axis=1))
+        pairs = np.concatenate(found)
+    else:
+        pairs = cKDTree(wrapped, boxsize=box).query_pairs(cutoff, output_type="ndarray")
+    if wall is not None and len(pairs):
+        pairs = pairs[~(wall[pairs[:, 0]] & wall[pairs[:, 1]])]
+    return int(len(pairs))
+
+
 def is_cell_list(neighbors) -> bool:
     """True for a ``NeighborList`` built by this module."""
     return getattr(neighbors.update_fn, "_dpdjax_cell_list", False)
@@ -298,6 +321,8 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
         wall = np.asarray(wall, bool)
         wall_ids = tuple(int(i) for i in np.flatnonzero(wall))
         fluid_count = int(wall.size - wall.sum())
+    else:
+        wall = None
     threshold_sq = (0.5 * skin) ** 2
 
     def make(position, cell_capacity, pair_capacity, error):
@@ -334,10 +359,8 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
             key = np.delete(key, np.asarray(wall_ids))
         occupancy = int(np.bincount(key, minlength=grid.n_cells).max()) if key.size else 1
         cell_capacity = max(1, int(occupancy * capacity_multiplier) + extra_capacity)
-        # count the pairs with an exact-size pair buffer upper bound first
-        _, n_pairs, _ = build_pairs(position, grid, list_cutoff, cell_capacity, 1,
-                                    wall_ids, fluid_count)
-        pair_capacity = max(1, int(int(n_pairs) * capacity_multiplier) + n * extra_capacity)
+        n_pairs = _count_pairs(np.asarray(position, float), box, list_cutoff, wall)
+        pair_capacity = max(1, int(n_pairs * capacity_multiplier) + n * extra_capacity)
         error = partition.PartitionError(jnp.zeros((), jnp.uint8))
         return make(position, cell_capacity, pair_capacity, error)
 
