@@ -436,9 +436,12 @@ def test_gradient_of_a_short_run_matches_finite_differences(builder):
     # included) vs central differences. The builders are index work on the reference
     # positions: the gradient flows through the positions gathered for the listed pairs,
     # and a rebuild only changes which pairs beyond r_c are listed (zero force), so the
-    # trajectory is smooth in the parameters. Central differences with h = 1e-4 (relative)
-    # have truncation error ~h^2 ~ 1e-8 and round-off ~1e-16 / 1e-4 ~ 1e-12 relative: the
-    # 1e-6 tolerance leaves two orders of magnitude.
+    # trajectory is differentiable in the parameters. It is only piecewise smooth,
+    # though: w = 1 - r / r_c has a kink at r_c, and a pair that crosses r_c at a
+    # slightly different time makes the central difference over a wide step wrong
+    # (measured: -7e-4 at h = 1e-2, 7e-6 at h = 1e-3, 3e-11 at h = 1e-4 absolute in a).
+    # h = 4e-6 relative keeps the step inside one smooth piece; round-off is then
+    # ~1e-16 / 4e-6 ~ 3e-11 relative, so the 1e-6 tolerance is not the noise floor.
     sim, x, v = _water_box(4.0, seed=21, chunk_steps=30,
                            neighbor_settings=NeighborSettings(builder=builder))
     state, nbrs = sim.init(x, v, seed=22)
@@ -454,7 +457,7 @@ def test_gradient_of_a_short_run_matches_finite_differences(builder):
     a0, g0 = 25.0, 4.5
     grad = jax.grad(kinetic, argnums=(0, 1))(a0, g0)
     for k, (value, g) in enumerate(zip((a0, g0), grad)):
-        h = 1e-4 * value
+        h = 4e-6 * value
         args = [a0, g0]
         args[k] = value + h
         up = kinetic(*args)
