@@ -250,7 +250,7 @@ def variants(repeats, n=24_000):
     return rows
 
 
-def emb_box(repeats, chunk=50):
+def emb_box(repeats, chunk=100):
     """The Table S3 EMB box of configs/emb.toml (48,446 beads), steps/s of the coupled
     step in float32 and float64 (gas count fixed at the calibrated 481; the fluid is
     relaxed as in a real run)."""
