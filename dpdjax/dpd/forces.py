@@ -244,6 +244,11 @@ def dpd_forces(
     a_ab = _pair_table(params.conservative, si, sj, dtype)
     gamma = _pair_table(params.dissipative, si, sj, dtype)
     sigma = _pair_table(params.random_amplitude, si, sj, dtype)
+    if params.n_species > 1:
+        # materialised: fused with the rest, the per-pair tables and kernels are
+        # recomputed by each consumer (measured 48 -> 28 ms at N = 24,000, 3 species, k = 1 and 1/4)
+        w, w_random, a_ab, gamma, sigma = jax.lax.optimization_barrier(
+            (w, w_random, a_ab, gamma, sigma))
     radial_velocity = (sep[0] * diff[3] + sep[1] * diff[4] + sep[2] * diff[5]) * inverse_distance
     xi = _noise.pair_noise(noise, seed, step, i, j, dtype)
     magnitude = (a_ab * w                                                # Eq. 1
