@@ -15,9 +15,7 @@ from dpdjax import observables
 from dpdjax.dpd import (
     dpd_forces,
     make_parameters,
-    pair_normal,
     pair_terms,
-    pair_uniform,
     species_index,
     validate_box,
     water_parameters,
