@@ -113,6 +113,32 @@ def _random_weight(w: jax.Array, params: DPDParameters, si, sj) -> jax.Array:
     return out
 
 
+def _pair_weights(r2, i, j, n: int, species, params: DPDParameters, dtype):
+    """Per-slot ``(mask, 1 / r, w, w^k, a, gamma, sigma)`` from the squared distances.
+
+    ``mask`` is True on real pairs with ``0 < r < r_c``; it is applied before the square
+    root and the divisions (padded slots and coincident beads have ``r2 = 0``), and
+    masked slots get ``r = 1`` and ``w = _MASKED_WEIGHT`` so that every power of ``w`` and
+    its derivative stays finite there.
+    """
+    rc = params.cutoff
+    mask = (i < n) & (j < n) & (r2 < rc * rc) & (r2 > 0)
+    r2_safe = jnp.where(mask, r2, 1.0)
+    inverse_distance = jax.lax.rsqrt(r2_safe)
+    r = r2_safe * inverse_distance
+    w = jnp.where(mask, 1.0 - r / rc, _MASKED_WEIGHT)                    # S79
+    if params.n_species == 1:
+        si = sj = None
+    else:
+        si = species.at[i].get(mode="clip")
+        sj = species.at[j].get(mode="clip")
+    w_random = _random_weight(w, params, si, sj)                         # w_R = w^k
+    a = _pair_table(params.conservative, si, sj, dtype)
+    gamma = _pair_table(params.dissipative, si, sj, dtype)
+    sigma = _pair_table(params.random_amplitude, si, sj, dtype)
+    return mask, inverse_distance, w, w_random, a, gamma, sigma
+
+
 def pair_terms(
     positions: jax.Array,
     velocities: jax.Array,
@@ -149,23 +175,9 @@ def pair_terms(
     vi_, vj_ = velocities.at[i].get(mode="clip"), velocities.at[j].get(mode="clip")
     separation = minimum_image(xi_ - xj_, jnp.asarray(box, dtype))
     r2 = jnp.sum(separation * separation, axis=-1)
-    rc = params.cutoff
-    mask = (i < n) & (j < n) & (r2 < rc * rc) & (r2 > 0)
-    # Masks before sqrt and division: padded slots and coincident beads have r2 = 0.
-    r2_safe = jnp.where(mask, r2, 1.0)
-    inverse_distance = jax.lax.rsqrt(r2_safe)
-    r = r2_safe * inverse_distance
-    w = jnp.where(mask, 1.0 - r / rc, _MASKED_WEIGHT)                      # S79
-    if params.n_species == 1:
-        si = sj = None
-    else:
-        si = species.at[i].get(mode="clip")
-        sj = species.at[j].get(mode="clip")
-    w_random = _random_weight(w, params, si, sj)                         # w_R = w^k
+    mask, inverse_distance, w, w_random, a, gamma, sigma = _pair_weights(
+        r2, i, j, n, species, params, dtype)
     w_dissipative = w_random * w_random                                  # S80: w^(2k)
-    a = _pair_table(params.conservative, si, sj, dtype)
-    gamma = _pair_table(params.dissipative, si, sj, dtype)
-    sigma = _pair_table(params.random_amplitude, si, sj, dtype)
 
     radial_velocity = jnp.sum(separation * (vi_ - vj_), axis=-1) * inverse_distance
     xi = _noise.pair_noise(noise, seed, step, i, j, dtype)
@@ -230,20 +242,8 @@ def dpd_forces(
     diff = jax.lax.optimization_barrier((packed[i_c] - packed[j_c]).T)  # [6, P]
     sep = [diff[a] - box[a] * jnp.round(diff[a] * (1.0 / box[a])) for a in range(3)]
     r2 = sep[0] * sep[0] + sep[1] * sep[1] + sep[2] * sep[2]
-    rc = params.cutoff
-    mask = (i < n) & (j < n) & (r2 < rc * rc) & (r2 > 0)
-    r2_safe = jnp.where(mask, r2, 1.0)            # masks before sqrt and division
-    inverse_distance = jax.lax.rsqrt(r2_safe)
-    w = jnp.where(mask, 1.0 - r2_safe * inverse_distance / rc, _MASKED_WEIGHT)   # S79
-    if params.n_species == 1:
-        si = sj = None
-    else:
-        si = species.at[i].get(mode="clip")
-        sj = species.at[j].get(mode="clip")
-    w_random = _random_weight(w, params, si, sj)                         # w_R = w^k
-    a_ab = _pair_table(params.conservative, si, sj, dtype)
-    gamma = _pair_table(params.dissipative, si, sj, dtype)
-    sigma = _pair_table(params.random_amplitude, si, sj, dtype)
+    mask, inverse_distance, w, w_random, a_ab, gamma, sigma = _pair_weights(
+        r2, i, j, n, species, params, dtype)
     if params.n_species > 1:
         # materialised: fused with the rest, the per-pair tables and kernels are
         # recomputed by each consumer (measured 48 -> 28 ms at N = 24,000, 3 species, k = 1 and 1/4)
