@@ -239,6 +239,8 @@ def variants(repeats, n=24_000):
              ("hash uniform noise", default, "uniform")]
     cases += [(f"skin {s}", dataclasses.replace(default, skin=s), "gaussian")
               for s in (0.1, 0.2, 0.4)]
+    cases += [("pair slack 1.25 (jax-md's)",
+               dataclasses.replace(default, pair_capacity_multiplier=1.25), "gaussian")]
     for name, settings, noise in cases:
         for dt in (0.01, 1e-4):
             r = measure(warm, dt, STEPS[dt] // 2, repeats, settings, noise)

@@ -291,12 +291,13 @@ def test_replay_is_bit_identical_after_forced_reallocation():
 
 
 def test_overflow_is_replayed_without_dropping_a_pair():
-    # A list allocated with no slack (capacity_multiplier = 1) at an equilibrated state:
+    # A list allocated with no slack (both capacity multipliers 1) at an equilibrated state:
     # the first rebuild that finds a fuller cell or more pairs overflows; the driver must
     # re-allocate, replay the chunk, and end bit-identical to a run that never overflowed.
     sim, x, v = _water_box(5.0, seed=9, chunk_steps=50)
     tight = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=50,
-                          neighbor_settings=NeighborSettings(capacity_multiplier=1.0))
+                          neighbor_settings=NeighborSettings(capacity_multiplier=1.0,
+                                                             pair_capacity_multiplier=1.0))
     state, nbrs = sim.init(x, v, seed=10)
     state, _, _ = sim.run(state, nbrs, 100)
     loose_nbrs, tight_nbrs = sim.allocate(state.positions), tight.allocate(state.positions)

@@ -60,6 +60,17 @@ __all__ = ["CellGrid", "neighbor_list_fns", "cell_grid", "build_pairs", "is_cell
 
 PEC = partition.PartitionErrorCode
 _WORD_BITS = 32
+# Pair capacities are rounded up to a multiple of this. XLA's CPU backend runs the DPD
+# force of an odd-length pair list 2.5x slower than that of an even one (N = 24,000,
+# float32, 2 cores: 15.9 ms at P = 400,065 against 6.5 ms at 400,064 and 400,128; the
+# same at P = 336,055 / 336,054), and the rebuild ~25 % slower: the [2, P] list's second
+# row then starts at an odd offset. 128 keeps every row aligned to a cache line.
+PAIR_CAPACITY_QUANTUM = 128
+
+
+def round_capacity(capacity: int) -> int:
+    """``capacity`` rounded up to a positive multiple of `PAIR_CAPACITY_QUANTUM`."""
+    return max(1, -(-int(capacity) // PAIR_CAPACITY_QUANTUM)) * PAIR_CAPACITY_QUANTUM
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -301,16 +312,18 @@ def is_cell_list(neighbors) -> bool:
 
 
 def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: float = 1.25,
-                      wall=None) -> partition.NeighborListFns:
+                      wall=None, pair_capacity_multiplier: float | None = None
+                      ) -> partition.NeighborListFns:
     """jax-md ``NeighborListFns`` (``OrderedSparse``) built by this module's cell list.
 
     Args:
       box: ``[3]`` periodic box sides.
       cutoff: ``r_c``; skin: ``r_s`` (pairs are listed up to ``r_c + r_s``; rebuild
         when a bead has moved more than ``r_s / 2``).
-      capacity_multiplier: slack over the occupancy measured at allocation (cells and
-        pairs), as jax-md's.
+      capacity_multiplier: slack over the cell occupancy measured at allocation.
       wall: optional ``[N]`` bool mask of beads never paired with each other.
+      pair_capacity_multiplier: slack over the pair count measured at allocation
+        (default: ``capacity_multiplier``, as jax-md's).
     """
     box = np.asarray(box, float)
     list_cutoff = float(cutoff + skin)
@@ -324,6 +337,8 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
     else:
         wall = None
     threshold_sq = (0.5 * skin) ** 2
+    if pair_capacity_multiplier is None:
+        pair_capacity_multiplier = capacity_multiplier
 
     def make(position, cell_capacity, pair_capacity, error):
         idx, n_pairs, occupancy = build_pairs(position, grid, list_cutoff, cell_capacity,
@@ -360,7 +375,7 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
         occupancy = int(np.bincount(key, minlength=grid.n_cells).max()) if key.size else 1
         cell_capacity = max(1, int(occupancy * capacity_multiplier) + extra_capacity)
         n_pairs = _count_pairs(np.asarray(position, float), box, list_cutoff, wall)
-        pair_capacity = max(1, int(n_pairs * capacity_multiplier) + n * extra_capacity)
+        pair_capacity = round_capacity(n_pairs * pair_capacity_multiplier + n * extra_capacity)
         error = partition.PartitionError(jnp.zeros((), jnp.uint8))
         return make(position, cell_capacity, pair_capacity, error)
 

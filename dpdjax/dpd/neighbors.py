@@ -66,6 +66,16 @@ DEFAULT_SKIN = 0.3
 # list; the fluid's density fluctuations rarely exceed it (re-allocations are counted).
 # 1.1 and 1.5 measured no better (within the noise of a shared CPU).
 DEFAULT_CAPACITY_MULTIPLIER = 1.25
+# The "cells" builder's slack over the pair count at allocation. Every slot of the pair
+# list costs a gather, the pair arithmetic and two scatter updates in each force
+# evaluation, padding included, so jax-md's 1.25 spends a fifth of the force on padding
+# (force 6.5 -> 5.7 ms at N = 24,000, float32). The pair count is extensive: in water
+# (rho = 3, a = 25) its relative standard deviation over 1,000 steps at dt = 0.01 is
+# 0.19 % at N = 3,000 and 0.09 % at 24,000, largest excursion 0.4 %, and it falls by 4 %
+# from a uniform random start as the fluid equilibrates; so 1.05 is > 25 sigma. A run
+# whose pair count grows (compression, a collapsing bubble) overflows, re-allocates
+# (a compile for the new shape) and replays the chunk, as before.
+DEFAULT_PAIR_CAPACITY_MULTIPLIER = 1.05
 # The cell-list rebuild materialises N x 27 x cell_capacity candidate pairs (ids, gathered
 # positions, distances). Refuse configurations whose buffer would exceed this, instead of
 # failing deep inside XLA; raise it in NeighborSettings on a machine with more memory.
@@ -82,7 +92,9 @@ class NeighborSettings:
 
     Attributes:
       skin: ``r_s``; 0 means "rebuild every step" with the bare cutoff.
-      capacity_multiplier: slack over the measured occupancy at allocation.
+      capacity_multiplier: slack over the measured occupancy at allocation (the cells
+        of both builders; jax-md's pair list).
+      pair_capacity_multiplier: the ``"cells"`` builder's slack over the pair count.
       max_candidate_bytes: memory limit of the rebuild's candidate buffer.
       format: the jax-md format the cell-list search runs in: ``"ordered_sparse"``
         (jax-md prunes straight to the ``i < j`` pair list) or ``"dense"`` (jax-md
@@ -92,6 +104,7 @@ class NeighborSettings:
 
     skin: float = DEFAULT_SKIN
     capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER
+    pair_capacity_multiplier: float = DEFAULT_PAIR_CAPACITY_MULTIPLIER
     max_candidate_bytes: int = MAX_CANDIDATE_BYTES
     format: str = "ordered_sparse"
     builder: str = "cells"
@@ -99,10 +112,10 @@ class NeighborSettings:
     def __post_init__(self):
         if not (np.isfinite(self.skin) and self.skin >= 0):
             raise ValueError(f"skin: {self.skin}; allowed: skin >= 0")
-        if not (np.isfinite(self.capacity_multiplier) and self.capacity_multiplier >= 1):
-            raise ValueError(
-                f"capacity_multiplier: {self.capacity_multiplier}; allowed: >= 1"
-            )
+        for name in ("capacity_multiplier", "pair_capacity_multiplier"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 1):
+                raise ValueError(f"{name}: {value}; allowed: >= 1")
         if self.format not in _FORMATS:
             raise ValueError(f"format: {self.format!r}; allowed: {', '.join(_FORMATS)}")
         if self.builder not in BUILDERS:
@@ -137,7 +150,8 @@ def neighbor_list_fns(box: np.ndarray, cutoff: float, settings: NeighborSettings
     box = np.asarray(box, dtype=float)
     if settings.builder == "cells":
         return _cell_list.neighbor_list_fns(box, cutoff, settings.skin,
-                                            settings.capacity_multiplier, wall)
+                                            settings.capacity_multiplier, wall,
+                                            settings.pair_capacity_multiplier)
     displacement, _ = space.periodic(box)
     return partition.neighbor_list(
         displacement,
@@ -310,7 +324,8 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
     """A new `PairList` built at ``positions`` (host call).
 
     For the dense format the pair capacity is ``pairs x capacity_multiplier + N x
-    extra_capacity``, as jax-md sizes its own sparse lists.
+    extra_capacity``, as jax-md sizes its own sparse lists, rounded up to a multiple of
+    `cell_list.PAIR_CAPACITY_QUANTUM`.
     """
     neighbors = fns.allocate(positions, extra_capacity=extra_capacity)
     if _cell_list.is_cell_list(neighbors):
@@ -322,7 +337,7 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
         row = np.arange(n)[:, None]
         dense = np.asarray(neighbors.idx)
         count = int(np.sum((dense < n) & (dense > row)))
-        capacity = int(count * capacity_multiplier) + n * extra_capacity
+        capacity = _cell_list.round_capacity(count * capacity_multiplier + n * extra_capacity)
     idx, overflow = _pairs(neighbors, capacity)
     return PairList(idx, neighbors, overflow | neighbors.did_buffer_overflow.astype(bool))
 
