@@ -256,10 +256,13 @@ def dpd_forces(
                  + sigma * w_random * xi * jax.lax.rsqrt(jnp.asarray(dt, dtype)))  # Eq. 3
     scale = jax.lax.optimization_barrier(
         jnp.where(mask, magnitude * inverse_distance, jnp.zeros((), dtype)))
-    # per component, one scatter of the 2P signed pair forces (+F on i, -F on j)
-    ends = jnp.concatenate([i, j])
+    # per component, one scatter of the 2P signed pair forces (+F on i, -F on j); the
+    # [2, P] list flattened is concat([i, j]) for free (a bitcast), and the indices are
+    # never negative, so jnp's negative-index wrap (a select over 2P per step) is skipped
+    ends = pairs.reshape(-1)
     out = []
     for a in range(3):
         f = scale * sep[a]
-        out.append(jnp.zeros(n, dtype).at[ends].add(jnp.concatenate([f, -f]), mode="drop"))
+        out.append(jnp.zeros(n, dtype).at[ends].add(jnp.concatenate([f, -f]), mode="drop",
+                                                     wrap_negative_indices=False))
     return jnp.stack(out, axis=-1)

@@ -250,18 +250,25 @@ class PairList:
     """The ordered pair list the forces use, with the jax-md list it comes from.
 
     Attributes:
-      idx: ``[2, P]`` int32 pairs ``i < j`` within ``r_c + skin`` at the reference
-        positions, in canonical order, padded with ``N``.
       neighbors: the jax-md ``NeighborList`` (format of ``NeighborSettings.format``).
       pair_overflow: ``[]`` bool, set when a dense list held more pairs than ``P``.
-      sort: static; True when ``idx`` is ``neighbors.idx`` put in canonical order
-        (jax-md's builder), False when it is ``neighbors.idx`` itself (``"cells"``).
+      rebuilds: ``[]`` int32, rebuilds by `update` since the list was allocated.
+      canonical: ``[2, P]`` pairs of ``neighbors`` put in canonical order (jax-md's
+        builder), or None when ``neighbors.idx`` is already the pair list (``"cells"``:
+        then the scan carry holds the pairs once, not twice, measured 0.26 ms per step
+        of array copies at N = 24,000).
+      idx: (property) ``[2, P]`` int32 pairs ``i < j`` within ``r_c + skin`` at the
+        reference positions, padded with ``N``.
     """
 
-    idx: jax.Array
     neighbors: partition.NeighborList
     pair_overflow: jax.Array
-    sort: bool = True
+    rebuilds: jax.Array
+    canonical: jax.Array | None = None
+
+    @property
+    def idx(self) -> jax.Array:
+        return self.neighbors.idx if self.canonical is None else self.canonical
 
     @property
     def reference_position(self) -> jax.Array:
@@ -277,7 +284,7 @@ class PairList:
 
 
 jax.tree_util.register_dataclass(
-    PairList, data_fields=["idx", "neighbors", "pair_overflow"], meta_fields=["sort"]
+    PairList, data_fields=["neighbors", "pair_overflow", "rebuilds", "canonical"], meta_fields=[]
 )
 
 
@@ -298,25 +305,27 @@ def dense_to_pairs(dense: jax.Array, capacity: int) -> tuple[jax.Array, jax.Arra
     return pairs[:, :capacity], jnp.sum(keep) > capacity
 
 
-def _pairs(neighbors, capacity: int | None, canonical: bool = True):
+def _pairs(neighbors, capacity: int | None):
     if neighbors.format is partition.NeighborListFormat.Dense:
         return dense_to_pairs(neighbors.idx, capacity)
-    if not canonical:       # the "cells" builder: its order is already canonical
-        return neighbors.idx, jnp.zeros((), bool)
     return canonical_order(neighbors.idx), jnp.zeros((), bool)
 
 
 def update(pair_list: PairList, positions: jax.Array) -> PairList:
-    """jax-md's in-step update (rebuild if a bead moved > skin / 2), pairs re-derived
-    (canonical order) only on steps where jax-md actually rebuilt the list."""
-    new = pair_list.neighbors.update(positions)
-    if not pair_list.sort:
-        return PairList(new.idx, new, pair_list.pair_overflow, False)
-    rebuilt = jnp.any(new.reference_position != pair_list.reference_position)
+    """The in-step update (rebuild if a bead moved > skin / 2, counted in ``rebuilds``);
+    for jax-md's builder the pairs are re-derived (canonical order) only on steps where
+    jax-md actually rebuilt the list."""
+    neighbors = pair_list.neighbors
+    if pair_list.canonical is None:
+        new, rebuilt = neighbors.update_fn.and_flag(positions, neighbors)
+        return PairList(new, pair_list.pair_overflow, pair_list.rebuilds + rebuilt)
+    new = neighbors.update(positions)
+    rebuilt = jnp.any(new.reference_position != neighbors.reference_position)
     capacity = pair_list.idx.shape[1]
     idx, overflow = jax.lax.cond(rebuilt, lambda nb: _pairs(nb, capacity),
                                  lambda nb: (pair_list.idx, jnp.zeros((), bool)), new)
-    return PairList(idx, new, pair_list.pair_overflow | overflow)
+    return PairList(new, pair_list.pair_overflow | overflow, pair_list.rebuilds + rebuilt,
+                    idx)
 
 
 def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
@@ -328,9 +337,9 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
     `cell_list.PAIR_CAPACITY_QUANTUM`.
     """
     neighbors = fns.allocate(positions, extra_capacity=extra_capacity)
+    zero = jnp.zeros((), jnp.int32)
     if _cell_list.is_cell_list(neighbors):
-        return PairList(neighbors.idx, neighbors, neighbors.did_buffer_overflow.astype(bool),
-                        False)
+        return PairList(neighbors, neighbors.did_buffer_overflow.astype(bool), zero)
     capacity = None
     if neighbors.format is partition.NeighborListFormat.Dense:
         n = positions.shape[0]
@@ -339,7 +348,8 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
         count = int(np.sum((dense < n) & (dense > row)))
         capacity = _cell_list.round_capacity(count * capacity_multiplier + n * extra_capacity)
     idx, overflow = _pairs(neighbors, capacity)
-    return PairList(idx, neighbors, overflow | neighbors.did_buffer_overflow.astype(bool))
+    return PairList(neighbors, overflow | neighbors.did_buffer_overflow.astype(bool), zero,
+                    idx)
 
 
 def reallocate(fns, pair_list: PairList, extra_capacity: int,

@@ -17,7 +17,6 @@ displacement since the start (for the MSD).
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -26,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dpdjax import integrate, observables
+from dpdjax.dpd import cell_list as _cell_list
 from dpdjax.dpd import forces as _forces
 from dpdjax.dpd import neighbors as _neighbors
 from dpdjax.dpd import noise as _noise
@@ -233,14 +233,12 @@ class DPDSimulation:
         every = self.sample_every if self.sample_fn is not None else 1
 
         def inner(carry, _):
-            s, nb, rebuilds, max_move = carry
+            s, nb, max_move = carry
             new, new_nb = self._step(s, nb, params, species, dt)
-            rebuilt = jnp.any(new_nb.reference_position != nb.reference_position)
             # the exact move of this step (the unwrapped displacement's increment); NaN
             # propagates through max, so a non-finite step also shows here
-            move = jnp.max(jnp.sum((new.displacement - s.displacement) ** 2, axis=-1))
-            return (new, new_nb, rebuilds + rebuilt.astype(jnp.int32),
-                    jnp.maximum(max_move, move)), None
+            move = _cell_list.max_squared_norm((new.displacement - s.displacement).T)
+            return (new, new_nb, jnp.maximum(max_move, move)), None
 
         def outer(carry, _):
             carry, _ = jax.lax.scan(inner, carry, None, length=every)
@@ -253,10 +251,11 @@ class DPDSimulation:
                 sample = self.sample_fn(carry[0], carry[1])
             return carry, sample
 
-        zero = jnp.zeros((), jnp.int32)
-        (state, nbrs, rebuilds, max_move), samples = jax.lax.scan(
-            outer, (state, nbrs, zero, jnp.zeros((), state.positions.dtype)), None,
+        (state, new_nbrs, max_move), samples = jax.lax.scan(
+            outer, (state, nbrs, jnp.zeros((), state.positions.dtype)), None,
             length=n_steps // every)
+        rebuilds = new_nbrs.rebuilds - nbrs.rebuilds
+        nbrs = new_nbrs
         finite = jnp.all(jnp.isfinite(state.positions)) & jnp.all(
             jnp.isfinite(state.velocities))
         return state, nbrs, samples, finite, rebuilds, jnp.sqrt(max_move)
