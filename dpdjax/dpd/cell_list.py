@@ -13,7 +13,8 @@ ids, gathered positions with a periodic ``mod`` per component and two flat scatt
 the whole buffer (~10 M candidates at N = 24,000), which cost ~0.5 s per rebuild on two
 CPU cores. This builder never materialises a per-candidate array:
 
-1. beads are sorted by cell (``argsort``), cell starts found by ``searchsorted``;
+1. beads are sorted by cell (one sort of packed ``cell * N + bead`` int32 keys), cell
+   starts found by ``searchsorted``;
 2. a structure-of-arrays cell buffer ``[cells, C]`` holds the x, y, z of each cell's
    beads (empty slots hold a far-away sentinel);
 3. each bead tests only the half stencil (its own cell, later slots only, and 13 of the
@@ -23,7 +24,12 @@ CPU cores. This builder never materialises a per-candidate array:
    one fused reduction, so the candidates only ever exist in registers;
 4. pairs are read out with gathers only: an exclusive cumulative sum of the words'
    popcounts gives each output slot its word (a marker scatter of the non-empty words
-   and a running maximum), and a five-step bit search its bit.
+   and a running maximum), and a five-step bit search its bit. The per-word data are
+   packed as int32 rows so that a slot makes one row gather, and the stages are
+   materialised one by one (XLA's CPU fusions would otherwise recompute them per use).
+
+Measured at N = 24,000, rho = 3, float32, 2 cores: a rebuild takes 9-14 ms (the spread is
+between processes, not between calls), against 1.2 s for jax-md's builder.
 
 The output order is a pure function of the reference positions (bead, stencil cell,
 slot), not of any capacity, so a re-allocated list holds the same pairs in the same
@@ -135,7 +141,8 @@ def _cell_index(positions, grid: CellGrid):
     size = jnp.asarray(grid.size, positions.dtype)
     index = jnp.floor(positions / size).astype(jnp.int32)
     index = jnp.clip(index, 0, jnp.asarray(grid.cells - 1, jnp.int32))
-    return (index[:, 0] * grid.cells[1] + index[:, 1]) * grid.cells[2] + index[:, 2]
+    cells = [int(c) for c in grid.cells]            # Python ints: the index stays int32
+    return (index[:, 0] * cells[1] + index[:, 1]) * cells[2] + index[:, 2]
 
 
 def _select_bit(word, rank):
@@ -218,7 +225,13 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
         walls = np.zeros(0, np.int32)
         key = cell
     fluid_count = n if fluid_count is None else fluid_count
-    order = jnp.argsort(key, stable=True).astype(jnp.int32)
+    if (n_cells + 1) * n < 2**31:
+        # one int32 sort of (cell, bead) packed keys: 3x faster than a stable argsort,
+        # which sorts a key and an int64 iota together
+        packed = jnp.sort(key * n + jnp.arange(n, dtype=jnp.int32))
+        order = packed % n
+    else:
+        order = jnp.argsort(key, stable=True).astype(jnp.int32)
     sorted_key = key[order]
     starts = jnp.searchsorted(sorted_key, jnp.arange(n_cells + 1, dtype=jnp.int32),
                               side="left").astype(jnp.int32)
@@ -262,21 +275,31 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
         begins.append(jnp.where(counts > 0, offsets[:, None] + within, pair_capacity))
         bits.append(w)
         bead.append(jnp.broadcast_to(beads[:, None], w.shape))
-        column_base = (jnp.asarray(table)[cells_q] * cell_capacity)[:, :, None] + (
+        column_base = (jnp.asarray(table, jnp.int32)[cells_q] * cell_capacity)[:, :, None] + (
             _WORD_BITS * jnp.arange(words_per_cell, dtype=jnp.int32))
         base.append(column_base.reshape(w.shape))
-    # materialised once: without the barrier XLA fuses the word computation into the
-    # per-slot gathers below and recomputes it for every output slot (3x slower)
-    bits, begins, bead, base = jax.lax.optimization_barrier(tuple(
-        jnp.concatenate([x.ravel() for x in xs]) for xs in (bits, begins, bead, base)))
-    word_id = jnp.arange(bits.shape[0], dtype=jnp.int32)
+    # The four are packed as int32 rows [words, 4] and materialised once (without the
+    # barrier XLA fuses the word computation into the per-slot gathers below and
+    # recomputes it for every output slot, 3x slower); each output slot then makes one
+    # row gather, itself materialised (inside a fusion a row gather is emitted as four
+    # scalar gathers), and the bit search is materialised before the last gather.
+    # Measured at N = 24,000, float32: the rebuild 14.8 -> 9.9 ms.
+    begins = jnp.concatenate([x.ravel() for x in begins])
+    words = jax.lax.optimization_barrier(jnp.stack([
+        jax.lax.bitcast_convert_type(jnp.concatenate([x.ravel() for x in bits]), jnp.int32),
+        begins,
+        jnp.concatenate([x.ravel() for x in bead]),
+        jnp.concatenate([x.ravel() for x in base])], axis=1))
+    word_id = jnp.arange(words.shape[0], dtype=jnp.int32)
     marks = jnp.full(pair_capacity, -1, jnp.int32).at[begins].set(
         word_id, mode="drop", unique_indices=True)
     word = jnp.maximum(_running_mark(marks, _WORD_BITS), 0)
     out_slot = jnp.arange(pair_capacity, dtype=jnp.int32)
-    bit = _select_bit(bits[word], out_slot - begins[word])
-    bead_i = bead[word]
-    k = jnp.minimum(base[word] + bit, members.size - 1)
+    row = jax.lax.optimization_barrier(words[word])                     # [P, 4]
+    bit = jax.lax.optimization_barrier(_select_bit(
+        jax.lax.bitcast_convert_type(row[:, 0], jnp.uint32), out_slot - row[:, 1]))
+    bead_i = row[:, 2]
+    k = jnp.minimum(row[:, 3] + bit, members.size - 1)
     bead_j = members.ravel()[k]
     valid = out_slot < n_pairs
     first = jnp.where(valid, jnp.minimum(bead_i, bead_j), n)
