@@ -261,8 +261,9 @@ def emb_box(repeats, chunk=100):
     from dpdjax.system import build_system
 
     print("\nTable S3 EMB coupled box (configs/emb.toml), dt = 1e-4")
-    print("| dtype | beads | steps/s | particle-steps/s | rebuilds/step | slots |")
-    print("|---|---|---|---|---|---|")
+    print("| dtype | beads | steps/s | particle-steps/s | rebuilds/step | rebuild ms | "
+          "rebuild share | slots |")
+    print("|---|---|---|---|---|---|---|---|")
     rows = []
     for dtype in ("float32", "float64"):
         config = load_config("configs/emb.toml").replace_run(dtype=dtype,
@@ -274,14 +275,23 @@ def emb_box(repeats, chunk=100):
         r0 = run.sim.stats.rebuilds
         t = _median_time(lambda: run.sim.run(state, nbrs, chunk)[0].positions, repeats)
         rebuilds = (run.sim.stats.rebuilds - r0) / repeats / chunk
+        # one rebuild of the coupled list: its share of a step is the most that any
+        # gas-specific rebuild scheme (per-species skin, separate gas list) could save
+        update = jax.jit(nbmod.update)
+        moved = jnp.mod(state.positions + run.sim.settings.skin,
+                        jnp.asarray(run.sim.box, state.positions.dtype))
+        jax.block_until_ready(update(nbrs, moved).idx)
+        t_rebuild = _median_time(lambda: update(nbrs, moved).idx, max(repeats, 5))
         n = system.n_beads
         row = {"dtype": dtype, "beads": n, "steps_per_s": chunk / t,
                "particle_steps_per_s": n * chunk / t, "rebuilds_per_step": rebuilds,
+               "rebuild_s": t_rebuild, "rebuild_share": rebuilds * t_rebuild * chunk / t,
                "slots": int(nbrs.idx.shape[1])}
         rows.append(row)
         print(f"| {dtype} | {n:,} | {row['steps_per_s']:.1f} | "
-              f"{row['particle_steps_per_s']:.3g} | {rebuilds:.3f} | {row['slots']:,} |",
-              flush=True)
+              f"{row['particle_steps_per_s']:.3g} | {rebuilds:.3f} | "
+              f"{1e3 * t_rebuild:.1f} | {100 * row['rebuild_share']:.0f}% | "
+              f"{row['slots']:,} |", flush=True)
     return rows
 
 

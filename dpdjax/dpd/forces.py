@@ -220,18 +220,20 @@ def dpd_forces(
     is slow), and each ``[P]`` intermediate that several consumers read is materialised
     once behind `jax.lax.optimization_barrier` (otherwise XLA fuses the whole pair
     computation into each of the six scatters and repeats it). Together with the hash
-    noise this takes 45 ms to ~14 ms; the values agree with `pair_terms` to round-off
-    (`tests/test_dpd.py`).
+    noise this takes 45 ms to ~14 ms, and an even pair capacity (`cell_list.round_capacity`)
+    to ~5 ms; the values agree with `pair_terms` to round-off (`tests/test_dpd.py`).
 
     Both cores. XLA's CPU backend (jax 0.12) already splits large loop fusions over its
     intra-op thread pool: a step of this kernel runs at 1.8 CPU-seconds per wall second
     on 2 cores with no flag. The scatters are serial. Two host devices
     (``jax_num_cpu_devices = 2``) with the pair list split by ``shard_map`` and the
     forces summed by ``psum`` measured slower (20 ms against 12-16 ms at N = 24,000), so
-    the engine stays on one device. Measured per step at N = 24,000 (jax profiler): the
-    three scatters of the 2P signed forces ~1.6 ms each, the concatenations feeding them
-    ~1.6 ms each, the packed row gather and transpose ~2.5 ms, the pair arithmetic with
-    the noise ~3 ms.
+    the engine stays on one device. Measured per step at N = 24,000, P = 336,128, dt =
+    1e-4 (jax profiler; 6.45 ms per whole step): the three scatters of the 2P signed
+    forces 0.72 ms each, the concatenations feeding them 1.2 ms together, the packed row
+    gather and transpose 1.4 ms, the pair arithmetic with the noise 1.4 ms. Two scatters
+    per component (``.at[i].add(f).at[j].add(-f)``) instead of the concatenation measure
+    the same.
     """
     n = positions.shape[0]
     dtype = positions.dtype
