@@ -178,3 +178,32 @@ def test_select_bit_finds_every_set_bit():
         got = cell_list._select_bit(jnp.full(len(bits), word, jnp.uint32),
                                     jnp.arange(len(bits)))
         np.testing.assert_array_equal(np.asarray(got), bits)
+
+
+@pytest.mark.parametrize("shell", ["emb", "gv"])
+def test_same_pairs_in_the_coupled_shell_systems(shell):
+    # the Table S3 EMB (level-3 icosphere, 11^3 box) and GV (0.8 r_c mesh, 7 x 7 x 17
+    # box) systems of tests/test_system.py as built (shell vertices, gas inside, water
+    # outside): the cells builder with the shell as wall species must list every pair
+    # jax-md lists except the shell-shell ones
+    from dpdjax.config import parse_config
+    from dpdjax.system import build_system
+
+    box = {"emb": "[11.0, 11.0, 11.0]", "gv": "[7.0, 7.0, 17.0]"}[shell]
+    mesh = {"emb": "level = 3", "gv": "edge_length = 0.8"}[shell]
+    system, x, _ = build_system(parse_config(f"""
+[system]
+shell = "{shell}"
+box = {box}
+[shell]
+{mesh}
+[run]
+steps = 100
+dt = 1e-4
+equilibrate_steps = 0
+[fluid]
+gas_calibration_steps = 0
+"""))
+    wall = np.asarray(system.species) == system.params.index("shell")
+    assert wall.sum() > 100
+    _assert_same_pairs(np.asarray(x, float), system.box, wall)
