@@ -1,14 +1,38 @@
-"""Command-line entry point: ``dpdjax {params,mesh} ...``.
+"""Command-line entry point: ``dpdjax {params,mesh,run,info,fit} ...``.
 
 Imports are done inside each command so that ``dpdjax params`` starts in well under a
-second (jax-md alone costs ~4 s to import).
+second (jax-md alone costs ~4 s to import). Every failure is one line on stderr and an
+exit code (listed in ``EXIT_CODES``, shown by ``dpdjax --help``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+
+DESCRIPTION = """Differentiable DPD simulator (JAX) for encapsulated microbubbles and
+gas vesicles: derive the parameters (params), make shell meshes (mesh), run a
+simulation (run), summarise its output (info), fit membrane parameters (fit)."""
+
+EXIT_CODES = """exit codes:
+  0    done
+  2    bad input (config, mesh, arguments, output path): one line 'error: ...'
+  3    blow-up during a run (names the beads and the step; last checkpoint kept)
+  130  interrupted (Ctrl-C)
+  141  output pipe closed early (e.g. '| head'); nothing printed"""
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("dpdjax")
+    except metadata.PackageNotFoundError:  # a source tree that is not installed
+        import dpdjax
+
+        return getattr(dpdjax, "__version__", "unknown")
 
 
 def _cmd_params(args) -> int:
@@ -42,7 +66,12 @@ def _cmd_mesh(args) -> int:
 
     from . import mesh as meshlib
     from . import units
+    from .io.hdf5 import check_writable
 
+    out = pathlib.Path(args.out)  # checked before any work, so a bad path costs nothing
+    if out.suffix.lower() not in (".off", ".ply"):
+        raise ValueError(f"output: {out} has suffix {out.suffix!r}; allowed: .off or .ply")
+    check_writable(out, args.force)
     if args.kind == "gv":
         gv = units.gv_parameters()
         kwargs = {} if args.edge_length is None else {"edge_length": args.edge_length}
@@ -52,10 +81,6 @@ def _cmd_mesh(args) -> int:
         surface = meshlib.icosphere(units.emb_parameters()["radius"].model, args.level)
     else:
         surface = meshlib.sheet(args.size[0], args.size[1], args.edge_length or 0.5)
-    out = pathlib.Path(args.out)
-    if out.exists() and not args.force:
-        print(f"error: {out} exists; pass --force to overwrite", file=sys.stderr)
-        return 2
     out.parent.mkdir(parents=True, exist_ok=True)
     meshlib.write_mesh(out, surface)
     summary = meshlib.quality_summary(surface)
@@ -65,16 +90,20 @@ def _cmd_mesh(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dpdjax", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="dpdjax", description=DESCRIPTION, epilog=EXIT_CODES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("params", help="print the Table S3 parameters derived from physical inputs")
-    p.add_argument("kind", choices=["gv", "emb"])
+    p.add_argument("kind", choices=["gv", "emb"],
+                   help="gv: gas vesicle shell, emb: encapsulated microbubble shell")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_params)
 
     m = sub.add_parser("mesh", help="generate a shell mesh (Table S3 size) and write OFF/PLY")
-    m.add_argument("kind", choices=["gv", "emb", "sheet"])
+    m.add_argument("kind", choices=["gv", "emb", "sheet"],
+                   help="gv: capped cylinder, emb: icosphere, sheet: flat open sheet")
     m.add_argument("--out", required=True, help="output file, .off or .ply")
     m.add_argument("--edge-length", type=float, default=None,
                    help="target edge length in r_c (gv, sheet)")
@@ -92,12 +121,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one command; return its exit code (``EXIT_CODES``), never a traceback for
+    bad input, Ctrl-C or a closed output pipe."""
     try:
-        return args.func(args)
+        args = build_parser().parse_args(argv)
+        code = args.func(args)
+        sys.stdout.flush()  # a closed pipe surfaces here, not at interpreter exit
+        return code
     except ValueError as err:  # bad input: one line, no traceback
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # Python docs, "Note on SIGPIPE": point stdout at devnull so that the flush at
+        # interpreter exit does not raise again and print an exception.
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):  # stdout without a file descriptor (captured)
+            pass
+        return 141
 
 
 if __name__ == "__main__":

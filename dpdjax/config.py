@@ -499,7 +499,7 @@ def _check_mesh_file(path: pathlib.Path) -> None:
     try:
         surface = meshlib.read_mesh(path)
     except (ValueError, OSError) as err:
-        raise ConfigError(f"shell.mesh_file: {path}: {err}") from None
+        raise ConfigError(f"shell.mesh_file: {err}") from None
     if not surface.closed:
         raise ConfigError(f"shell.mesh_file: {path} is an open mesh "
                           f"({len(surface.boundary_edges)} boundary edges); allowed: a "

@@ -20,8 +20,9 @@ checkpoints handed to a writer (`dpdjax.io`), a blow-up check after every chunk,
 
 Blow-up: the DPD engine checks finiteness at the end of each chunk and carries, through
 every step of the chunk, the largest displacement any bead made in one step. On a
-non-finite state or a one-step displacement above r_c the chunk is replayed step by step
-from its (good) start state, which reproduces it exactly (pair-keyed noise, step-keyed
+non-finite state or a one-step displacement above r_c (`dpdjax.dpd.run.ChunkBlowUp`,
+raised before any neighbor-list overflow handling, so that an exploding state is never
+re-allocated for) the chunk is replayed step by step from its (good) start state, which reproduces it exactly (pair-keyed noise, step-keyed
 protocol), to name the first offending step and beads: `BlowUp`. The samples also
 record ``max_step_displacement``, the largest move the *coming* step will make.
 """
@@ -38,6 +39,7 @@ import numpy as np
 
 from dpdjax import protocols
 from dpdjax import shell_observables as so
+from dpdjax.dpd.run import ChunkBlowUp
 from dpdjax.system import System, engine_options, relax_around_fixed_shell, unwrap_shell
 
 __all__ = ["BlowUp", "CoupledRun", "RunResult", "MAX_STEP_DISPLACEMENT"]
@@ -126,7 +128,7 @@ class CoupledRun:
             chunk_steps=self.chunk_steps, **self.engine_options,
             extra_force_fn=self._extra_force if shell is not None else None,
             sample_fn=self._sample, sample_every=self.sample_every,
-            params_fn=self.params_fn)
+            params_fn=self.params_fn, max_step_displacement=MAX_STEP_DISPLACEMENT)
         self._replay_sim = None
         self._leak_fn = jax.jit(self._leaks) if shell is not None else None
         self.leak_capacity = 0
@@ -416,14 +418,9 @@ class CoupledRun:
                                                             params=params)
                 bad = not all(np.isfinite(np.asarray(v)).all() for v in
                               jax.tree_util.tree_leaves(samples))
-                # the largest move of any bead in any step of the chunk (exact)
-                too_far = self.sim.last_max_move > MAX_STEP_DISPLACEMENT
-                why = "non-finite observables" if bad else (
-                    "a step moved a bead more than r_c" if too_far else "")
-            except RuntimeError as err:
-                if "non-finite" not in str(err):
-                    raise
-                why = "non-finite positions or velocities"
+                why = "non-finite observables" if bad else ""
+            except ChunkBlowUp as err:
+                why = err.reason
             if why:
                 error = self._blowup(state, nbrs, params, why)
                 return RunResult(state, nbrs, "blowup", str(error))

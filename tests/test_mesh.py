@@ -316,6 +316,19 @@ def test_malformed_files_raise_one_line(suffix, text, tmp_path):
     assert message.count(str(path)) == 1
 
 
+@pytest.mark.parametrize("suffix", [".off", ".ply"])
+def test_unreadable_file_names_the_path_once(suffix, tmp_path):
+    # str(OSError) repeats the file name; the reader names the file itself, so the
+    # message must carry it exactly once (a missing file and a folder both fail to open).
+    for path in (tmp_path / f"missing{suffix}", tmp_path / f"folder{suffix}"):
+        if path.stem == "folder":
+            path.mkdir()
+        with pytest.raises(MeshError, match="cannot read") as info:
+            read_mesh(path)
+        message = str(info.value)
+        assert message.count(str(path)) == 1 and "\n" not in message
+
+
 # --------------------------------------------------------------------------- validation
 def test_flipped_triangle_is_rejected(gv_coarse):
     triangles = gv_coarse.triangles.copy()
@@ -330,6 +343,42 @@ def test_non_manifold_edge_is_rejected(emb):
     triangles = np.concatenate([emb.triangles, [[a, b, emb.n_vertices]]])
     with pytest.raises(MeshError, match="non-manifold edge"):
         Mesh(vertices, triangles)
+
+
+def test_spheres_touching_at_a_vertex_are_rejected():
+    # Two level-2 icospheres, the second's south pole glued onto the first's north pole:
+    # every edge has two triangles and the orientation is consistent, so only the vertex
+    # check can see that the shared vertex has two closed fans (two discs).
+    s = icosphere(1.0, 2)
+    north, south = int(np.argmax(s.vertices[:, 2])), int(np.argmin(s.vertices[:, 2]))
+    n = s.n_vertices
+    keep = np.flatnonzero(np.arange(n) != south)
+    remap = np.empty(n, dtype=np.int64)
+    remap[keep] = n + np.arange(n - 1)
+    remap[south] = north
+    upper = s.vertices + (s.vertices[north] - s.vertices[south])
+    vertices = np.concatenate([s.vertices, upper[keep]])
+    triangles = np.concatenate([s.triangles, remap[s.triangles]])
+    with pytest.raises(MeshError, match=f"non-manifold vertex {north}: .* 2 separate fans") \
+            as info:
+        Mesh(vertices, triangles)
+    assert "\n" not in str(info.value)
+
+
+def test_bowtie_vertex_is_rejected():
+    # Open case: two triangles sharing only vertex 0 form two open fans there.
+    vertices = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [-1, 0, 0], [-1, -1, 0]]
+    with pytest.raises(MeshError, match="non-manifold vertex 0: .* 2 separate fans"):
+        Mesh(vertices, [[0, 1, 2], [0, 3, 4]])
+
+
+@pytest.mark.parametrize("name", ["emb", "gv", "gv_coarse", "flat"])
+def test_manifold_meshes_pass_the_vertex_check(name, request):
+    # The closed icosphere and gas vesicle (one disc per vertex) and the open sheet (one
+    # fan per boundary vertex) are built through the same constructor check; rebuilding
+    # and validating must not raise.
+    mesh = request.getfixturevalue(name)
+    validate(Mesh(mesh.vertices, mesh.triangles, name=name), closed=name != "flat")
 
 
 def test_open_mesh_where_closed_required(emb, flat):

@@ -27,8 +27,12 @@ def add_run_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("run", help="run a coupled shell-in-water simulation "
                                           "from a TOML config")
     p.add_argument("config", help="TOML config (see configs/)")
-    p.add_argument("--steps", type=int, default=None, help="override run.steps")
-    p.add_argument("--out", default=None, help="output HDF5 file (default: output.path)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="run this many steps from the start state (fresh or --restart); "
+                        "default: up to the config's total run.steps (a restart runs the "
+                        "rest)")
+    p.add_argument("--out", default=None, help="output HDF5 file (default: output.path); "
+                   "checked before the system is built")
     p.add_argument("--restart", default=None, help="continue from this checkpoint")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -38,7 +42,8 @@ def add_run_parser(subparsers) -> argparse.ArgumentParser:
 
 def add_info_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("info", help="summarise a dpdjax output or checkpoint file")
-    p.add_argument("file")
+    p.add_argument("file", help="a trajectory (.h5) or checkpoint (.ckpt.h5) written by "
+                                "dpdjax run")
     p.set_defaults(func=info_command)
     return p
 
@@ -88,6 +93,14 @@ def plot_observables(h5_path, png_path) -> pathlib.Path:
 
     with h5py.File(h5_path, "r") as f:
         obs = {k: f["observables"][k][()] for k in f["observables"]}
+    if "time" not in obs or not len(obs["time"]):   # e.g. a blow-up before the first sample
+        fig, ax = plt.subplots(figsize=(7, 2))
+        ax.axis("off")
+        ax.text(0.5, 0.5, f"no samples in {pathlib.Path(h5_path).name}", ha="center",
+                va="center")
+        fig.savefig(png_path, dpi=120)
+        plt.close(fig)
+        return pathlib.Path(png_path)
     t = obs["time"]
     has_shell = "volume" in obs
     fig, axes = plt.subplots(2 if has_shell else 1, 1, figsize=(7, 6 if has_shell else 3.5),
@@ -127,11 +140,14 @@ def _same_system(saved_json: str, config) -> bool:
 
 def run_command(args) -> int:
     from dpdjax.config import load_config
-    from dpdjax.io.hdf5 import OutputError
+    from dpdjax.io.hdf5 import check_writable
 
     config = load_config(args.config)
-    if args.steps is not None:
-        config = config.replace_run(steps=args.steps)
+    if args.steps is not None:      # validated like run.steps (positive, whole chunks)
+        try:
+            config.replace_run(steps=args.steps)
+        except ValueError as err:
+            raise ValueError(f"--steps: {err}") from None
     out = pathlib.Path(args.out or config.output["path"])
     paths = output_paths(out)
     checkpoint_data = None
@@ -144,12 +160,11 @@ def run_command(args) -> int:
                              "allowed: the config it was written with (only [run] and "
                              "[output] may change, run.dtype excepted)")
     # A restart continues the trajectory at --out (cut back to the checkpoint's step) and
-    # rewrites its XDMF, plot and checkpoint; anything else existing needs --force.
+    # rewrites its XDMF, plot and checkpoint; anything else existing needs --force. A
+    # parent that is a file or not writable is refused here too, before the build.
     continued = ("h5", "xdmf", "png", "checkpoint") if args.restart and not args.force else ()
     for key in [k for k in paths if k != "checkpoint"] + ["checkpoint"]:
-        if paths[key].exists() and not args.force and key not in continued:
-            raise OutputError(f"output: {paths[key]} exists; allowed: a new --out, or "
-                                  "--force to overwrite")
+        check_writable(paths[key], force=args.force or key in continued)
 
     import jax
 
@@ -175,6 +190,16 @@ def run_command(args) -> int:
         print("\ninterrupt: stopping after this chunk and writing a checkpoint "
               "(Ctrl-C again to abort)", file=sys.stderr)
 
+    # run.steps is the run's total (a restart continues up to it, like LAMMPS's
+    # "run N upto"); --steps N asks for N steps from the start state, fresh or restored
+    if args.steps is not None:
+        n_steps = args.steps
+    else:
+        n_steps = config.run["steps"] - int(state.step)
+        if n_steps <= 0:
+            print(f"nothing to do: {args.restart} is at step {int(state.step)}, run.steps = "
+                  f"{config.run['steps']} (pass --steps N for N more steps)")
+            return 0
     previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         resume = None if checkpoint_data is None or args.force else int(state.step)
@@ -182,7 +207,7 @@ def run_command(args) -> int:
             if checkpoint_data is None:
                 writer.write_frame(run, state)
             result = run.advance(
-                state, nbrs, config.run["steps"], writer=writer,
+                state, nbrs, n_steps, writer=writer,
                 progress=_progress_printer(args.quiet), stop=lambda: stop["flag"],
                 checkpoint=lambda s, n: io.write_checkpoint(paths["checkpoint"], run, s, n))
     finally:

@@ -185,7 +185,8 @@ def check_capacity(positions, box, cutoff: float, settings: NeighborSettings,
     n = positions.shape[0]
     box = np.asarray(box, dtype=float)
     if settings.builder == "cells":
-        return _check_pair_capacity(n, box, cutoff, settings, positions.dtype.itemsize)
+        return _check_pair_capacity(n, box, cutoff, settings, positions.dtype.itemsize,
+                                    extra_capacity)
     cell = cutoff + settings.skin
     per_side = _cells_per_side(box, cell)
     if np.all(per_side >= 3):
@@ -219,12 +220,32 @@ _BYTES_PER_PAIR_INTS = 8
 _FLOATS_PER_PAIR = 16
 
 
-def _check_pair_capacity(n, box, cutoff, settings, itemsize) -> int:
+# A re-allocation may grow the list to this many times the pairs expected at the mean
+# density, 0.5 N rho (4/3) pi (r_c + skin)^3, and no further. DPD beads are soft, but a
+# liquid's local density never approaches this many times its mean; a list that needs
+# more belongs to a collapsed or exploded state, which a re-allocation would only chase
+# (issue 15: memory grew for minutes while the run re-allocated).
+MAX_PAIRS_PER_MEAN = 8.0
+
+
+def _check_pair_capacity(n, box, cutoff, settings, itemsize, extra_capacity=0) -> int:
     """The ``"cells"`` builder needs no candidate buffer; its ``[2, P]`` list and the
-    per-pair arrays of a force evaluation must fit int32 indexing and the memory limit."""
+    per-pair arrays of a force evaluation must fit int32 indexing and the memory limit,
+    and a re-allocation (``extra_capacity`` slots per bead) the physical ceiling
+    `MAX_PAIRS_PER_MEAN`."""
     volume = float(np.prod(box))
     shell = 4.0 / 3.0 * np.pi * (cutoff + settings.skin) ** 3
-    pairs = int(0.5 * n * (n / volume) * shell * settings.capacity_multiplier)
+    mean_pairs = 0.5 * n * (n / volume) * shell
+    if extra_capacity and (mean_pairs * settings.pair_capacity_multiplier
+                           + n * extra_capacity) > MAX_PAIRS_PER_MEAN * mean_pairs:
+        raise ValueError(
+            f"neighbor list: re-allocation to {extra_capacity} extra pair slots per bead "
+            f"(~{mean_pairs * settings.pair_capacity_multiplier + n * extra_capacity:.3g} "
+            f"pairs) exceeds {MAX_PAIRS_PER_MEAN:g}x the {mean_pairs:.3g} pairs of "
+            f"{n} beads at the mean density {n / volume:.3g} per r_c^3; allowed: at most "
+            f"{int((MAX_PAIRS_PER_MEAN - settings.pair_capacity_multiplier) * mean_pairs / n)}"
+            " extra slots per bead (the state has collapsed or blown up: reduce dt)")
+    pairs = int(mean_pairs * settings.capacity_multiplier)
     pair_bytes = pairs * (_BYTES_PER_PAIR_INTS + _FLOATS_PER_PAIR * itemsize)
     if pairs > _MAX_INT32 or pair_bytes > settings.max_candidate_bytes:
         allowed = min(_MAX_INT32, settings.max_candidate_bytes // (

@@ -31,7 +31,7 @@ from dpdjax.dpd import neighbors as _neighbors
 from dpdjax.dpd import noise as _noise
 from dpdjax.dpd.species import DPDParameters, validate_box
 
-__all__ = ["RunStats", "DPDSimulation", "random_fluid"]
+__all__ = ["RunStats", "DPDSimulation", "ChunkBlowUp", "random_fluid"]
 
 # Steps per jit-compiled chunk: long enough that the host round trip (overflow check,
 # output) is negligible, short enough that a replay after an overflow is cheap.
@@ -40,6 +40,23 @@ DEFAULT_CHUNK_STEPS = 100
 _MAX_REALLOCATIONS_PER_CHUNK = 8
 
 SampleFn = Callable[[integrate.MDState, Any], Any]
+
+
+class ChunkBlowUp(RuntimeError):
+    """A chunk ended with a non-finite state, or a step of it moved a bead too far.
+
+    Raised by `DPDSimulation.run` before any overflow handling: a blown-up state also
+    overflows the neighbor list, and re-allocating for it only grows the list without
+    end. The state of the run is the chunk's start (the last good state).
+
+    Attributes:
+      step: the step the chunk started at; reason: what was wrong (one phrase).
+    """
+
+    def __init__(self, message: str, step: int, reason: str):
+        super().__init__(message)
+        self.step = step
+        self.reason = reason
 
 
 @dataclasses.dataclass
@@ -136,6 +153,9 @@ class DPDSimulation:
         force evaluated at ``step`` (a protocol that changes ``a_ab`` step by step, e.g.
         `dpdjax.protocols.PressureSchedule.params_fn`). It must depend on the step only,
         so that a restart or a replay reproduces the run.
+      max_step_displacement: a chunk in which any bead moved more than this in one step
+        is a blow-up (`ChunkBlowUp`), as is a non-finite chunk; None checks finiteness
+        only.
       wall_species: names of species whose mutual pairs carry no DPD force (``a`` and
         ``gamma`` zero between any two of them, e.g. the shell vertices, held together by
         the membrane energy instead): the ``"cells"`` neighbor builder leaves those pairs
@@ -162,6 +182,7 @@ class DPDSimulation:
         sample_every: int = 1,
         params_fn: Callable[[DPDParameters, jax.Array], DPDParameters] | None = None,
         wall_species: tuple[str, ...] = (),
+        max_step_displacement: float | None = None,
     ):
         self.box = validate_box(box, params.cutoff)
         if params.n_species > 1 and species is None:
@@ -191,6 +212,7 @@ class DPDSimulation:
         self.sample_every = int(sample_every)
         self.params_fn = params_fn
         self.last_max_move = 0.0
+        self.max_step_displacement = max_step_displacement
         self.wall_species = tuple(wall_species)
         wall = _wall_mask(params, species, self.wall_species)
         self.neighbor_fns = _neighbors.neighbor_list_fns(self.box, params.cutoff,
@@ -291,6 +313,17 @@ class DPDSimulation:
 
     # -- host side ------------------------------------------------------------------
 
+    def _check_blowup(self, start, finite: bool, max_move: float, length: int):
+        step = int(start.step)
+        where = f"in steps {step + 1}..{step + length}"
+        if not finite:
+            raise ChunkBlowUp(f"non-finite positions or velocities {where}; reduce dt",
+                              step, "non-finite positions or velocities")
+        limit = self.max_step_displacement
+        if limit is not None and not max_move <= limit:
+            raise ChunkBlowUp(f"a bead moved {max_move:.3g} > {limit:g} in one step {where}; "
+                              "reduce dt", step, f"a step moved a bead more than {limit:g}")
+
     def allocate(self, positions) -> Any:
         """A neighbor list at ``positions`` (after the capacity check)."""
         _neighbors.check_capacity(positions, self.box, self.params.cutoff, self.settings,
@@ -333,8 +366,11 @@ class DPDSimulation:
           None without a ``sample_fn``.
 
         Raises:
-          RuntimeError: non-finite positions or velocities (the run blew up), or a list
-            that still overflows after repeated re-allocation.
+          ChunkBlowUp: non-finite positions or velocities, or a one-step move above
+            ``max_step_displacement`` (checked before the overflow: a blown-up chunk is
+            never re-allocated for); ``state`` is then the last good one.
+          RuntimeError: a list that still overflows after repeated re-allocation.
+          ValueError: a re-allocation past the physical ceiling (`check_capacity`).
         """
         params = self.params if params is None else params
         dt = jnp.asarray(self.dt, state.positions.dtype)
@@ -346,15 +382,13 @@ class DPDSimulation:
             for _ in range(_MAX_REALLOCATIONS_PER_CHUNK + 1):
                 new_state, new_nbrs, samples, finite, rebuilds, max_move = self._chunk(
                     state, nbrs, params, self.species, dt, n_steps=length)
+                self._check_blowup(state, bool(finite), float(max_move), length)
                 if not bool(new_nbrs.did_buffer_overflow):
                     break
                 nbrs = self.reallocate(nbrs, max(1, 2 * self.stats.extra_capacity))
             else:
                 raise RuntimeError(f"neighbor list still overflows after "
                                    f"{_MAX_REALLOCATIONS_PER_CHUNK} re-allocations")
-            if not bool(finite):
-                raise RuntimeError(f"non-finite positions or velocities by step "
-                                   f"{int(new_state.step)}; reduce dt")
             state, nbrs = new_state, new_nbrs
             self.last_max_move = max(self.last_max_move, float(max_move))
             if samples is not None:

@@ -26,9 +26,12 @@ blow-up while writing never loses the last good checkpoint.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 import pathlib
+import re
 
 import h5py
 import numpy as np
@@ -45,18 +48,172 @@ class OutputError(ValueError):
 
 
 def check_writable(path, force: bool) -> pathlib.Path:
-    """The path, after refusing an existing file unless ``force`` (one-line error)."""
+    """The path, after refusing what could not be written (one-line error, nothing made).
+
+    Refused: an existing file unless ``force``; a folder at ``path``; and a path whose
+    nearest existing parent is not a folder (a regular file) or is not writable, which
+    would otherwise fail only when the file is first written, after the work is done.
+    """
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise OutputError(f"output: {path} is a folder; allowed: a file path")
+    parent = path.absolute().parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent  # missing folders are made when writing
+    if not parent.is_dir():
+        raise OutputError(f"output: {path}: {parent} is a file, not a folder; allowed: a "
+                          "path whose existing parents are folders")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"output: {path}: folder {parent} is not writable; allowed: a "
+                          "path in a writable folder")
     if path.exists() and not force:
         raise OutputError(f"output: {path} exists; allowed: a new path, or --force to "
                               "overwrite")
     return path
 
 
+# Corruption detection. Every dataset carries HDF5's Fletcher-32 checksum (per chunk,
+# checked by HDF5 on every read); the files use the HDF5 1.8 object headers, which carry
+# a checksum too (dataset shapes, types, filters and the numeric attributes); the text
+# attributes (variable-length strings, kept in HDF5's unchecked global heap) are covered
+# by a SHA-256 in the attribute ``text_sha256``. Files written before this have none of
+# it and stay readable ("no checksums" in `summarize`).
+_LIBVER = ("v108", "latest")
+_CHECKPOINT_TEXT = ("config", "config_json")
+_TRAJECTORY_TEXT = ("config", "config_json", "shell", "gas_calibration")
+_CHECKPOINT_ALLOWED = "a checkpoint (.ckpt.h5) written by dpdjax run"
+_INFO_ALLOWED = "a trajectory (.h5) or checkpoint (.ckpt.h5) written by dpdjax run"
+
+
+def _checked_dataset(group, name, data):
+    """``group[name] = data`` with a Fletcher-32 checksum (chunked; one chunk up to 4 MiB)."""
+    data = np.asarray(data)
+    if data.ndim == 0 or data.size == 0:           # a filter needs chunks, chunks need data
+        return group.create_dataset(name, data=data)
+    rows = max(1, min(data.shape[0], (4 << 20) // max(1, data[:1].nbytes)))
+    return group.create_dataset(name, data=data, chunks=(rows,) + data.shape[1:],
+                                fletcher32=True)
+
+
+def _text_digest(attrs, names) -> str:
+    h = hashlib.sha256()
+    for name in names:
+        value = attrs[name]
+        value = value.encode() if isinstance(value, str) else bytes(value)
+        h.update(name.encode() + b"\0" + value + b"\0")
+    return h.hexdigest()
+
+
+def _sign_text(attrs, names):
+    attrs["text_sha256"] = np.bytes_(_text_digest(attrs, names))   # fixed length: in the
+    #                                                                 checksummed header
+
+
+def _reason(err) -> str:
+    """An h5py error as a short single line (the part in its last parentheses)."""
+    text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+    text = " ".join(text.split())
+    m = re.search(r"\(([^()]*)\)\s*$", text)
+    return m.group(1) if m else text
+
+
+def _open_for_reading(path, what: str, allowed: str) -> h5py.File:
+    """``path`` opened read-only, or an `OutputError` naming it and what was expected."""
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise OutputError(f"{what}: {path} does not exist; allowed: {allowed}")
+    if path.is_dir():
+        raise OutputError(f"{what}: {path} is a directory; allowed: {allowed}")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+        hdf5 = h5py.is_hdf5(path)
+    except OSError as err:
+        raise OutputError(f"{what}: {path} cannot be read ({_reason(err)}); allowed: "
+                          f"{allowed}") from None
+    if not hdf5:
+        if path.suffix.lower() in (".xdmf", ".xmf"):
+            kind = "an XDMF index (text for ParaView; the data is in the .h5 file it names)"
+        elif head.startswith(b"\x00") or not head:
+            kind = "not an HDF5 file (no HDF5 signature: empty, or its header is damaged)"
+        else:
+            kind = "not an HDF5 file (no HDF5 signature: text, another format, or a damaged header)"
+        raise OutputError(f"{what}: {path} is {kind}; allowed: {allowed}")
+    try:
+        return h5py.File(path, "r")
+    except (OSError, KeyError, RuntimeError) as err:
+        raise OutputError(f"{what}: {path} is damaged or truncated ({_reason(err)}); "
+                          f"allowed: {allowed}") from None
+
+
+@contextlib.contextmanager
+def _reading(path, what: str, allowed: str):
+    """`_open_for_reading` as a context; HDF5 errors inside become one `OutputError`."""
+    f = _open_for_reading(path, what, allowed)
+    try:
+        with f:
+            yield f
+    except (OSError, KeyError, RuntimeError, TypeError) as err:
+        raise OutputError(f"{what}: {path} is damaged ({_reason(err)}); allowed: "
+                          f"{allowed}") from None
+
+
+def _attr(f, name, path, what, allowed):
+    if name not in f.attrs:
+        raise OutputError(f"{what}: {path} has no attribute '{name}' (incomplete file); "
+                          f"allowed: {allowed}")
+    return f.attrs[name]
+
+
+def _dataset(f, name, path, what, allowed, read=True):
+    """``f[name]`` read in full (``read=False``: verified chunk by chunk, returning the
+    dataset), or an `OutputError` naming the file and the dataset."""
+    try:
+        if name not in f:
+            raise OutputError(f"{what}: {path} has no dataset /{name} (incomplete file); "
+                              f"allowed: {allowed}")
+        ds = f[name]
+        if not isinstance(ds, h5py.Dataset):
+            raise OutputError(f"{what}: {path}: /{name} is not a dataset; allowed: {allowed}")
+        if read:
+            return ds[()]
+        if ds.chunks is not None:
+            for block in ds.iter_chunks():
+                ds[block]
+        elif ds.ndim and ds.shape[0]:
+            step = max(1, (16 << 20) // max(1, ds.dtype.itemsize * int(np.prod(ds.shape[1:]))))
+            for i in range(0, ds.shape[0], step):
+                ds[i:i + step]
+        else:
+            ds[()]
+        return ds
+    except (OSError, KeyError, RuntimeError) as err:
+        reason = _reason(err)
+        if "filter returned failure" in reason:      # Fletcher-32 mismatch (or bad chunk)
+            reason = f"checksum mismatch: {reason}"
+        raise OutputError(f"{what}: {path}: dataset /{name} is damaged ({reason}); "
+                          f"allowed: {allowed}") from None
+
+
+def _check_text(f, names, path, what, allowed) -> bool:
+    """Whether the text attributes carry a digest (False: older file); refuses a mismatch."""
+    if "text_sha256" not in f.attrs:
+        return False
+    for name in names:
+        _attr(f, name, path, what, allowed)
+    saved = f.attrs["text_sha256"]
+    saved = saved.decode() if isinstance(saved, bytes) else str(saved)
+    if saved != _text_digest(f.attrs, names):
+        raise OutputError(f"{what}: {path}: attributes {', '.join(names)} are damaged "
+                          f"(checksum mismatch); allowed: {allowed}")
+    return True
+
+
 def _appendable(group, name, shape, dtype):
     return group.create_dataset(name, shape=(0,) + tuple(shape), maxshape=(None,) + tuple(
         shape), dtype=dtype, chunks=(max(1, min(1024, 2**20 // max(1, int(np.prod(shape)) *
-                                                                   8))),) + tuple(shape))
+                                                                   8))),) + tuple(shape),
+        fletcher32=True)
 
 
 def _append(dataset, values):
@@ -86,7 +243,7 @@ class TrajectoryWriter:
         self.path = check_writable(path, force)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         system = run.system
-        self.file = h5py.File(self.path, "w")
+        self.file = h5py.File(self.path, "w", libver=_LIBVER)
         f = self.file
         cfg = system.config
         f.attrs["format"] = FORMAT
@@ -100,16 +257,17 @@ class TrajectoryWriter:
         f.attrs["shell"] = cfg.system["shell"]
         # what the builder's gas-count calibration measured (dpdjax.system), as JSON
         f.attrs["gas_calibration"] = json.dumps(system.gas_calibration)
+        _sign_text(f.attrs, _TRAJECTORY_TEXT)
         p = f.create_group("particles")
-        p["species"] = system.species
-        p["mass"] = system.masses
+        _checked_dataset(p, "species", system.species)
+        _checked_dataset(p, "mass", system.masses)
         if system.shell is not None:
             m = f.create_group("mesh")
-            m["triangles"] = system.shell.mesh.triangles
-            m["reference"] = system.shell.mesh.vertices
+            _checked_dataset(m, "triangles", system.shell.mesh.triangles)
+            _checked_dataset(m, "reference", system.shell.mesh.vertices)
             g = m.create_group("groups")
             for name, index in system.shell.mesh.groups.items():
-                g[name] = index
+                _checked_dataset(g, name, index)
         frames = f.create_group("frames")
         n, nv = system.n_beads, system.n_vertices
         dtype = np.dtype(system.dtype)
@@ -218,17 +376,18 @@ def write_checkpoint(path, run, state, nbrs) -> pathlib.Path:
         raise ValueError("checkpoint: refusing to write a non-finite state")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    with h5py.File(tmp, "w") as f:
+    with h5py.File(tmp, "w", libver=_LIBVER) as f:
         f.attrs["format"] = CHECKPOINT_FORMAT
         f.attrs["config"] = run.config.source
         f.attrs["config_json"] = run.config.to_json()
+        _sign_text(f.attrs, _CHECKPOINT_TEXT)
         f.attrs["step"] = int(state.step)
         f.attrs["seed"] = int(state.seed)
         f.attrs["extra_capacity"] = int(run.sim.stats.extra_capacity)
         f.attrs["gas_count"] = int(len(run.system.gas_index))
         for k, v in arrays.items():
-            f[k] = v
-        f["reference_position"] = np.asarray(nbrs.reference_position)
+            _checked_dataset(f, k, v)
+        _checked_dataset(f, "reference_position", np.asarray(nbrs.reference_position))
     os.replace(tmp, path)
     return path
 
@@ -236,20 +395,53 @@ def write_checkpoint(path, run, state, nbrs) -> pathlib.Path:
 def read_checkpoint(path) -> dict:
     """A checkpoint as a dict of arrays and scalars (``config`` is the TOML text)."""
     path = pathlib.Path(path)
-    if not path.exists():
-        raise OutputError(f"restart: {path} does not exist; allowed: a checkpoint "
-                                "written by dpdjax run")
-    with h5py.File(path, "r") as f:
-        if f.attrs.get("format") != CHECKPOINT_FORMAT:
-            raise OutputError(f"restart: {path} is not a dpdjax checkpoint; allowed: a "
-                             f"file with format {CHECKPOINT_FORMAT}")
-        out = {k: f[k][()] for k in _STATE_FIELDS + ("reference_position",)}
-        for k in ("step", "seed", "extra_capacity"):
-            out[k] = int(f.attrs[k])
-        # written since the gas count is calibrated; older checkpoints hold the builder's
-        out["gas_count"] = int(f.attrs["gas_count"]) if "gas_count" in f.attrs else None
-        out["config"] = f.attrs["config"]
-        out["config_json"] = f.attrs["config_json"]
+    what, allowed = "restart", _CHECKPOINT_ALLOWED
+    with _reading(path, what, allowed) as f:
+        out = _checkpoint_contents(f, path, what, allowed)
+    out.pop("checksums")
+    return out
+
+
+def _checkpoint_contents(f, path, what, allowed) -> dict:
+    """`read_checkpoint`'s dict from an open file (every dataset read, so verified), plus
+    ``checksums``: whether the file carries them (False: written before they existed)."""
+    if f.attrs.get("format") != CHECKPOINT_FORMAT:
+        raise OutputError(f"{what}: {path} is not a dpdjax checkpoint (format "
+                          f"{f.attrs.get('format', 'missing')!r}); allowed: {allowed}")
+    text = _check_text(f, _CHECKPOINT_TEXT, path, what, allowed)
+    names = _STATE_FIELDS + ("reference_position",)
+    out = {k: _dataset(f, k, path, what, allowed) for k in names}
+    out["checksums"] = text and all(f[k].fletcher32 for k in names)
+    shape = out["positions"].shape
+    for k in names:
+        if out[k].ndim != 2 or out[k].shape != shape or shape[1] != 3 or not shape[0]:
+            raise OutputError(f"{what}: {path}: dataset /{k} has shape {out[k].shape}, "
+                              f"expected [N, 3] like /positions {shape}; allowed: {allowed}")
+    for k in ("step", "seed", "extra_capacity", "gas_count"):
+        if k == "gas_count" and k not in f.attrs:
+            # written since the gas count is calibrated; older checkpoints hold the builder's
+            out[k] = None
+            continue
+        value = np.asarray(_attr(f, k, path, what, allowed))
+        if value.shape != () or value.dtype.kind not in "iu":
+            raise OutputError(f"{what}: {path}: attribute '{k}' is {value!r}, expected an "
+                              f"integer; allowed: {allowed}")
+        out[k] = int(value)
+    for k in _CHECKPOINT_TEXT:
+        value = _attr(f, k, path, what, allowed)
+        if not isinstance(value, str):
+            raise OutputError(f"{what}: {path}: attribute '{k}' is not text; allowed: "
+                              f"{allowed}")
+        out[k] = value
+    try:
+        saved = json.loads(out["config_json"])
+        ok = isinstance(saved, dict) and all(isinstance(saved.get(k), (dict, list)) for k in (
+            "system", "shell", "fluid", "dpd", "load", "run")) and "dtype" in saved["run"]
+    except ValueError:
+        ok = False
+    if not ok:
+        raise OutputError(f"{what}: {path}: attribute 'config_json' is not a resolved dpdjax "
+                          f"config; allowed: {allowed}")
     return out
 
 
@@ -257,16 +449,33 @@ def summarize(path) -> str:
     """A few lines describing a trajectory or checkpoint file (``dpdjax info``)."""
     path = pathlib.Path(path)
     lines = [str(path)]
-    with h5py.File(path, "r") as f:
-        fmt = f.attrs.get("format", "?")
+    what, allowed = "info", _INFO_ALLOWED
+    with _reading(path, what, allowed) as f:
+        fmt = f.attrs.get("format", "missing")
         if fmt == CHECKPOINT_FORMAT:
-            n = f["positions"].shape[0]
-            lines.append(f"  checkpoint at step {f.attrs['step']}, {n} beads, dtype "
-                         f"{f['positions'].dtype}")
+            c = _checkpoint_contents(f, path, what, allowed)      # reads (verifies) it all
+            lines.append(f"  checkpoint at step {c['step']}, {c['positions'].shape[0]} "
+                         f"beads, dtype {c['positions'].dtype}")
+            lines.append("  checksums: all datasets and attributes verified" if c["checksums"]
+                         else "  no checksums (an older file): damage would go unnoticed")
             return "\n".join(lines)
         if fmt != FORMAT:
-            raise ValueError(f"info: {path} is not a dpdjax file; allowed: a trajectory or "
-                             "checkpoint written by dpdjax run")
+            raise OutputError(f"info: {path} is not a dpdjax file (format {fmt!r}); "
+                              f"allowed: {allowed}")
+        text = _check_text(f, _TRAJECTORY_TEXT, path, what, allowed)
+        datasets = []
+        f.visititems(lambda name, obj: datasets.append(name)
+                     if isinstance(obj, h5py.Dataset) else None)
+        checked = unchecked = 0
+        for name in datasets:                  # read everything once: checksums verified
+            ds = _dataset(f, name, path, what, allowed, read=False)
+            checked += bool(ds.fletcher32)
+            unchecked += bool(ds.ndim and ds.size and not ds.fletcher32)
+        for name in ("species_names", "box", "shell", "dt"):
+            _attr(f, name, path, what, allowed)
+        for name in ("particles/species", "frames/step", "leaks/step", "leaks/gas_outside",
+                     "leaks/water_inside"):
+            _dataset(f, name, path, what, allowed, read=False)
         names = [s.decode() for s in f.attrs["species_names"]]
         species = f["particles/species"][()]
         counts = ", ".join(f"{name} {int(np.sum(species == k))}"
@@ -279,7 +488,7 @@ def summarize(path) -> str:
             lines.append(f"  {len(frames)} frames, steps {frames[0]}..{frames[-1]}")
         else:
             lines.append("  no frames")
-        obs = f["observables"]
+        obs = f["observables"] if "observables" in f else {}
         if "step" in obs and obs["step"].shape[0]:
             steps = obs["step"][()]
             lines.append(f"  {len(steps)} samples, steps {steps[0]}..{steps[-1]}; "
@@ -298,4 +507,13 @@ def summarize(path) -> str:
             gas, water = leaks["gas_outside"][()], leaks["water_inside"][()]
             lines.append(f"  leaks: {len(gas)} counts, max gas outside {gas.max()}, max "
                          f"water inside {water.max()} (last: {gas[-1]}, {water[-1]})")
+        if text and not unchecked:
+            lines.append(f"  checksums: all {len(datasets)} datasets and the attributes "
+                         "verified")
+        elif not text and not checked:
+            lines.append(f"  no checksums (an older file): {len(datasets)} datasets read, "
+                         "damage would go unnoticed")
+        else:
+            lines.append(f"  checksums: {checked} datasets verified, {unchecked} without; "
+                         f"attributes {'verified' if text else 'unchecked'}")
     return "\n".join(lines)

@@ -44,8 +44,10 @@ class Mesh:
 
     The derived arrays ``edges``, ``dihedrals``, ``boundary_edges`` and
     ``vertex_triangles`` are computed on construction; construction fails with a
-    one-line :class:`MeshError` on a degenerate index, a non-manifold edge or an
-    inconsistently oriented pair of triangles.
+    one-line :class:`MeshError` on a degenerate index, a non-manifold edge, an
+    inconsistently oriented pair of triangles or a non-manifold vertex (one whose
+    triangles do not form a single disc or a single open fan, e.g. two spheres touching
+    at one vertex).
     """
 
     vertices: np.ndarray
@@ -180,8 +182,43 @@ def _topology(triangles: np.ndarray):
     x4 = opposite[h2]
     dihedrals = np.stack([x1, x2, x3, x4], axis=1)
     dihedral_triangles = np.stack([tri_of[h1], tri_of[h2]], axis=1)
+    _check_vertex_fans(a, h1, h2)
     return (edges.astype(np.int32), dihedrals.astype(np.int32),
             dihedral_triangles.astype(np.int32), boundary_edges.astype(np.int32))
+
+
+def _check_vertex_fans(a: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> None:
+    """Raise MeshError unless the triangles at every vertex form one fan.
+
+    A corner is a (triangle, vertex) pair, indexed like the half-edge that leaves the
+    vertex in that triangle. Across each interior edge (h1 = a -> b in one triangle,
+    h2 = b -> a in the other) the two corners at ``a`` are joined, and the two at ``b``.
+    The connected groups of corners at a vertex are its fans: one for a manifold vertex
+    (a closed disc inside, an open fan on the boundary), more where surfaces touch at a
+    point. Components are found by min-label propagation with pointer jumping; a fan
+    has a handful of triangles, so it converges in a few sweeps.
+    """
+    def next_corner(h):
+        return h - h % 3 + (h % 3 + 1) % 3
+
+    i = np.concatenate([h1, next_corner(h1)])
+    j = np.concatenate([next_corner(h2), h2])
+    labels = np.arange(len(a))
+    while True:
+        m = np.minimum(labels[i], labels[j])
+        new = labels.copy()
+        np.minimum.at(new, i, m)
+        np.minimum.at(new, j, m)
+        new = new[new]
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    fans = np.bincount(a[labels == np.arange(len(a))], minlength=int(a.max(initial=-1)) + 1)
+    if (fans > 1).any():
+        bad = int(np.argmax(fans > 1))
+        raise MeshError(f"non-manifold vertex {bad}: its triangles form {int(fans[bad])} "
+                        "separate fans (surfaces touching at a point); allowed: one disc, "
+                        "or one open fan on a boundary")
 
 
 def _vertex_triangles(triangles: np.ndarray, n: int) -> np.ndarray:

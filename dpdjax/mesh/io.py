@@ -27,6 +27,11 @@ def _format_rows(array: np.ndarray, prefix: str = "") -> str:
                                      for v in row) + "\n" for row in array)
 
 
+def _os_reason(err: OSError) -> str:
+    """An OSError's reason without the file name (the caller names the file once)."""
+    return err.strerror or type(err).__name__
+
+
 # --------------------------------------------------------------------------- OFF
 def write_off(path: PathLike, mesh: Mesh) -> None:
     """Write ``mesh`` as ASCII OFF (vertices at repr precision, faces ``3 i j k``)."""
@@ -67,7 +72,9 @@ def read_off(path: PathLike, name: str | None = None) -> Mesh:
                              dtype=np.int64).reshape(-1, 3)
         if vertices.shape != (nv, 3):
             raise ValueError("a vertex line has fewer than 3 coordinates")
-    except (ValueError, IndexError, OSError, UnicodeDecodeError) as err:
+    except OSError as err:  # str(err) repeats the file name; strerror does not
+        raise MeshError(f"{path}: cannot read: {_os_reason(err)}") from None
+    except (ValueError, IndexError, UnicodeDecodeError) as err:
         raise MeshError(f"{path}: malformed OFF file: {err}") from None
     return _build(path, vertices, triangles, name)
 
@@ -144,7 +151,9 @@ def read_ply(path: PathLike, name: str | None = None) -> Mesh:
             raise ValueError("needs a 'vertex' and a 'face' element")
     except MeshError:  # from the meshio path, already names the file
         raise
-    except (ValueError, IndexError, OSError, UnicodeDecodeError) as err:
+    except OSError as err:
+        raise MeshError(f"{path}: cannot read: {_os_reason(err)}") from None
+    except (ValueError, IndexError, UnicodeDecodeError) as err:
         raise MeshError(f"{path}: malformed PLY file: {err}") from None
     return _build(path, vertices, triangles, name)
 

@@ -1,7 +1,8 @@
 """Mesh quality summary and validation with one-line errors.
 
 The Mesh constructor (``core.py``) already rejects repeated indices, non-manifold
-edges and inconsistently oriented neighbours. :func:`validate` re-runs those checks on
+edges, inconsistently oriented neighbours and non-manifold vertices (more than one fan
+of triangles, e.g. two spheres touching at a point). :func:`validate` re-runs those checks on
 the current arrays and adds the geometric ones: finite coordinates, no degenerate
 (zero-area) triangle, and optionally closure with the SI's inward orientation
 (section S2: ``n*`` points inside, so the signed volume is positive).
@@ -81,9 +82,9 @@ def validate(mesh: Mesh, closed: bool | None = None) -> Mesh:
     """Check a mesh; raise a one-line :class:`MeshError` on the first violation.
 
     Checks, in order: the constructor's topology checks re-run on the current arrays
-    (repeated index, non-manifold edge, inconsistent orientation), finite coordinates,
-    degenerate triangles (area < ``DEGENERATE_AREA_RATIO`` x mean edge length squared),
-    and, if ``closed`` is True, no boundary and a positive signed volume (SI S2: normals
+    (repeated index, non-manifold edge, inconsistent orientation, non-manifold vertex),
+    finite coordinates, degenerate triangles (area < ``DEGENERATE_AREA_RATIO`` x mean
+    edge length squared), and, if ``closed`` is True, no boundary and a positive signed volume (SI S2: normals
     inward; a negative volume means the mesh is oriented outward). ``closed=False``
     requires a boundary (an open sheet); ``None`` checks neither.
 

@@ -1,0 +1,135 @@
+"""Blow-ups, re-allocation limits and restart totals of `dpdjax run` (issue 15, items 2
+and 5): each case ends with its documented exit code and one ``error:`` line, within
+seconds, with readable output files."""
+
+import time
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax.cli import main
+from dpdjax.dpd import water_parameters
+from dpdjax.dpd.run import ChunkBlowUp, DPDSimulation, random_fluid
+
+WATER = """
+[system]
+shell = "none"
+box = [5.0, 5.0, 5.0]
+[run]
+steps = 200
+dt = {dt}
+chunk_steps = 50
+sample_every = 25
+frame_every = 50
+checkpoint_every = 50
+leak_every = 50
+[output]
+path = "{out}"
+"""
+
+EMB = """
+[system]
+shell = "emb"
+box = [11.0, 11.0, 11.0]
+[shell]
+level = 3
+[run]
+steps = 200
+dt = {dt}
+equilibrate_steps = 0
+chunk_steps = 50
+sample_every = 25
+frame_every = 50
+checkpoint_every = 50
+leak_every = 50
+[fluid]
+gas_calibration_steps = 0
+[output]
+path = "{out}"
+"""
+
+
+def _error_lines(err: str):
+    return [line for line in err.splitlines() if line.strip()]
+
+
+def test_water_blowup_before_the_first_sample_exits_3_with_output(tmp_path, capsys):
+    # dt = 0.5 is 50x the stable DPD step: the first chunk explodes. The run must say so
+    # (exit 3, one error line naming the step range), not crash in the plot (issue 15:
+    # KeyError 'time', exit 1), and leave a readable trajectory and a plot
+    out = tmp_path / "w.h5"
+    config = tmp_path / "w.toml"
+    config.write_text(WATER.format(dt=0.5, out=out))
+    assert main(["run", str(config), "--quiet"]) == 3
+    lines = _error_lines(capsys.readouterr().err)
+    assert len(lines) == 1 and lines[0].startswith("error: blow-up at step"), lines
+    with h5py.File(out, "r") as f:
+        assert "step" not in f["observables"]            # no sample was taken
+        assert list(f["frames/step"][()]) == [0]         # the start frame
+    assert main(["info", str(out)]) == 0                 # and `info` reads it
+    assert (tmp_path / "w.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("dt", [0.05, 2e-3])
+def test_shell_blowup_at_large_dt_is_reported_not_reallocated(tmp_path, capsys, dt):
+    # the EMB at 500x and 20x the Table S2 dt: the stiff shell explodes, the exploding
+    # beads overflow the neighbor list; the run must report the blow-up (exit 3) instead
+    # of re-allocating and replaying for minutes (issue 15: 450-500 s, memory growing).
+    # 120 s bounds build + compile + the replay that names the beads on this machine
+    out = tmp_path / "e.h5"
+    config = tmp_path / "e.toml"
+    config.write_text(EMB.format(dt=dt, out=out))
+    t0 = time.perf_counter()
+    assert main(["run", str(config), "--quiet"]) == 3
+    assert time.perf_counter() - t0 < 120
+    lines = _error_lines(capsys.readouterr().err)
+    assert len(lines) == 1 and lines[0].startswith("error: blow-up at step"), lines
+    assert "beads" in lines[0]
+
+
+def test_chunk_blowup_is_raised_before_any_reallocation():
+    # a bead kicked to 1e4 r_c / tau moves 100 r_c in the first step: ChunkBlowUp at the
+    # chunk's start step, and the list is never re-allocated for the exploded state
+    params = water_parameters()
+    box = np.full(3, 5.0)
+    sim = DPDSimulation(params, box, dt=0.01, chunk_steps=20, max_step_displacement=1.0)
+    x, v = random_fluid(jax.random.key(0), 375, box, params, dtype=jnp.float64)
+    state, nbrs = sim.init(x, v.at[7].set(jnp.array([1e4, 0.0, 0.0])), seed=1)
+    with pytest.raises(ChunkBlowUp, match="moved") as err:
+        sim.run(state, nbrs, 40)
+    assert err.value.step == 0
+    assert sim.stats.reallocations == 0
+
+
+def test_reallocation_has_a_physical_ceiling():
+    # extra capacity of 200 pair slots per bead is > 8x the 13.8 neighbours a bead has
+    # within r_c + skin = 1.3 at rho = 3: refused with a one-line reason
+    params = water_parameters()
+    box = np.full(3, 5.0)
+    sim = DPDSimulation(params, box, dt=0.01)
+    x, v = random_fluid(jax.random.key(0), 375, box, params, dtype=jnp.float64)
+    state, nbrs = sim.init(x, v, seed=1)
+    sim.reallocate(nbrs, 64)                 # within the ceiling
+    with pytest.raises(ValueError, match="neighbor list: re-allocation"):
+        sim.reallocate(nbrs, 200)
+
+
+def test_restart_runs_up_to_the_total_steps(tmp_path, capsys):
+    # run.steps is the total: 100 steps (--steps), then a restart without --steps runs
+    # the remaining 100 and ends at step 200; a second restart has nothing to do
+    out = tmp_path / "r.h5"
+    config = tmp_path / "r.toml"
+    config.write_text(WATER.format(dt=0.01, out=out))
+    assert main(["run", str(config), "--steps", "100", "--quiet"]) == 0
+    ckpt = tmp_path / "r.ckpt.h5"
+    assert main(["run", str(config), "--restart", str(ckpt), "--quiet"]) == 0
+    with h5py.File(ckpt, "r") as f:
+        assert int(f.attrs["step"]) == 200
+    with h5py.File(out, "r") as f:
+        assert list(f["observables/step"][()]) == [25 * k for k in range(1, 9)]
+    capsys.readouterr()
+    assert main(["run", str(config), "--restart", str(ckpt), "--quiet"]) == 0
+    assert "nothing to do" in capsys.readouterr().out
