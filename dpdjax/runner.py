@@ -40,7 +40,8 @@ import numpy as np
 from dpdjax import protocols
 from dpdjax import shell_observables as so
 from dpdjax.dpd.run import ChunkBlowUp
-from dpdjax.system import System, engine_options, relax_around_fixed_shell, unwrap_shell
+from dpdjax.system import (System, engine_options, log, relax_around_fixed_shell,
+                           unwrap_shell)
 
 __all__ = ["BlowUp", "CoupledRun", "RunResult", "MAX_STEP_DISPLACEMENT"]
 
@@ -215,11 +216,19 @@ class CoupledRun:
         the fixed shell (`relax_fluid`); the velocities are kept.
         """
         if self.config.run["equilibrate_steps"] > 0:
+            t0 = time.perf_counter()
+            log.info("relaxation: %d fluid steps at dt = %g around the fixed shell ...",
+                     self.config.run["equilibrate_steps"], self.config.run["equilibrate_dt"])
             positions = self.relax_fluid(positions)
+            log.info("relaxation: done (%.1f s)", time.perf_counter() - t0)
+        t0 = time.perf_counter()
         x = jnp.asarray(positions, self.dtype)
         v = jnp.asarray(velocities, self.dtype)
         self._set_leak_capacity(np.asarray(positions))
-        return self.sim.init(x, v, seed=self.config.system["seed"])
+        state, nbrs = self.sim.init(x, v, seed=self.config.system["seed"])
+        log.info("neighbor list (%d pair slots) and initial forces (%.1f s)",
+                 nbrs.idx.shape[1], time.perf_counter() - t0)
+        return state, nbrs
 
     def relax_fluid(self, positions, steps: int | None = None, dt: float | None = None):
         """Fluid positions relaxed from the lattice start, the shell held fixed (host).
@@ -410,6 +419,8 @@ class CoupledRun:
         t_first = None
         step_first = start_step
         reason, message = "done", ""
+        log.info("stepping: steps %d..%d, dt = %g (compiling the first chunk ...)",
+                 start_step, end_step, self.dt)
         while int(state.step) < end_step:
             step0 = int(state.step)
             params = self.sim.params
@@ -428,6 +439,8 @@ class CoupledRun:
             now = time.perf_counter()
             if t_first is None:          # the first chunk includes the compilation
                 t_first, step_first = now, int(state.step)
+                log.info("compilation and the first chunk of %d steps: %.1f s",
+                         self.chunk_steps, now - t0)
             step = int(state.step)
             obs = self.observables(samples, step0, now - t0)
             if writer is not None:

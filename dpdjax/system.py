@@ -49,7 +49,9 @@ unchanged.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
+import time
 
 import jax
 import jax.numpy as jnp
@@ -59,6 +61,10 @@ from dpdjax import membrane as mb
 from dpdjax import mesh as meshlib
 from dpdjax.config import Config, ConfigError
 from dpdjax.dpd.species import DPDParameters, make_parameters
+
+# build stages (mesh, placement, gas calibration) with their times; `dpdjax run` prints
+# them on stderr (a library user opts in with logging.basicConfig(level=logging.INFO))
+log = logging.getLogger("dpdjax")
 
 __all__ = [
     "SpanningTree",
@@ -490,11 +496,14 @@ def build_system(config: Config, gas_count: int | None = None
     rng = np.random.default_rng(sysc["seed"])
     kind = sysc["shell"]
     shell = None
+    t0 = time.perf_counter()
     if kind != "none":
         surface = make_shell_mesh(config)
         _check_impermeable(config, surface)
         shell = _shell_model(config, surface)
         vertices = np.mod(surface.vertices + shell.centre, box)
+        log.info("mesh: %s shell, %d vertices, %d triangles (%.1f s)", kind,
+                 surface.n_vertices, len(surface.triangles), time.perf_counter() - t0)
     else:
         vertices = np.zeros((0, 3))
 
@@ -549,11 +558,16 @@ def build_system(config: Config, gas_count: int | None = None
             calibration = {"count": gas_count, "given": True}
         elif calibrate:
             passes = []
+            t1 = time.perf_counter()
+            log.info("gas calibration: %d passes of %d steps around the fixed shell ...",
+                     GAS_CALIBRATION_PASSES, fluid["gas_calibration_steps"])
             for _ in range(GAS_CALIBRATION_PASSES):
                 info = _calibrate_gas_count(config, params, vertices, gas, core_volume, box)
                 passes.append(info)
                 gas = place(min(info["count"], len(allowed)))
             calibration = {"passes": passes, "count": len(gas)}
+            log.info("gas calibration: %d gas beads (%.1f s)", len(gas),
+                     time.perf_counter() - t1)
         parts.append(gas)
         species.append(np.full(len(gas), params.index("gas")))
     parts.append(water)
@@ -570,4 +584,8 @@ def build_system(config: Config, gas_count: int | None = None
         params = params.astype(jnp.float32)
     system = System(config, box, species, params, shell, dtype, gas_index,
                     calibration if shell is not None else {})
+    counts = ", ".join(f"{name} {int(np.sum(species == k))}"
+                       for k, name in enumerate(params.species))
+    log.info("placement: %d beads (%s) in a %s box (%.1f s)", len(species), counts,
+             " x ".join(f"{b:g}" for b in box), time.perf_counter() - t0)
     return system, positions.astype(dtype), velocities.astype(dtype)

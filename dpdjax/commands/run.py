@@ -74,8 +74,11 @@ def _progress_printer(quiet: bool):
         if quiet or (now - last[0] < 2.0 and not done):
             return
         last[0] = now
-        line = (f"step {info['step']}/{info['end']}  {info['steps_per_second']:.1f} steps/s  "
-                f"ETA {_format_eta(info['eta'])}  V = {info['volume']:.4f}  "
+        rate = info["steps_per_second"]
+        timing = (f"{rate:.1f} steps/s  ETA {_format_eta(info['eta'])}" if rate == rate
+                  else "rate after the next chunk")        # the first includes compiling
+        volume = f"V = {info['volume']:.4f}  " if info["volume"] == info["volume"] else ""
+        line = (f"step {info['step']}/{info['end']}  {timing}  {volume}"
                 f"T = {info['temperature']:.4f}  p = {info['pressure']:.3f}")
         print(("\r" + line) if tty else line, end="" if tty and not done else "\n",
               file=sys.stderr, flush=True)
@@ -138,9 +141,33 @@ def _same_system(saved_json: str, config) -> bool:
     return all(ja[k] == jb[k] for k in keys) and ja["run"]["dtype"] == jb["run"]["dtype"]
 
 
+def _log_stages(quiet: bool):
+    """Print the build stages logged by `dpdjax.system` and `dpdjax.runner` on stderr,
+    each with the seconds since the command started."""
+    import logging
+
+    logger = logging.getLogger("dpdjax")
+    logger.handlers = [h for h in logger.handlers if not getattr(h, "_dpdjax_cli", False)]
+    if quiet:
+        return
+    start = time.perf_counter()
+
+    class Elapsed(logging.Formatter):
+        def format(self, record):
+            return f"[{time.perf_counter() - start:6.1f} s] {record.getMessage()}"
+
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(Elapsed())
+    handler._dpdjax_cli = True
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    logger.propagate = False
+
+
 def run_command(args) -> int:
     from dpdjax.config import load_config
     from dpdjax.io.hdf5 import check_writable
+
 
     config = load_config(args.config)
     if args.steps is not None:      # validated like run.steps (positive, whole chunks)
@@ -166,6 +193,12 @@ def run_command(args) -> int:
     for key in [k for k in paths if k != "checkpoint"] + ["checkpoint"]:
         check_writable(paths[key], force=args.force or key in continued)
 
+    # the input is valid and the outputs writable: from here on, the build stages
+    _log_stages(args.quiet)
+    import logging
+
+    logging.getLogger("dpdjax").info("%s: loading jax and building the system ...",
+                                     args.config)
     import jax
 
     if config.run["dtype"] == "float64":

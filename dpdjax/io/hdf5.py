@@ -178,8 +178,9 @@ def _dataset(f, name, path, what, allowed, read=True):
         if read:
             return ds[()]
         if ds.chunks is not None:
-            for block in ds.iter_chunks():
-                ds[block]
+            if ds.size:             # h5py cannot iterate the chunks of an empty dataset
+                for block in ds.iter_chunks():
+                    ds[block]
         elif ds.ndim and ds.shape[0]:
             step = max(1, (16 << 20) // max(1, ds.dtype.itemsize * int(np.prod(ds.shape[1:]))))
             for i in range(0, ds.shape[0], step):
