@@ -287,6 +287,7 @@ class TrajectoryWriter:
         import json
 
         self.path = path
+        summarize(path)         # refuses a damaged or foreign file (checksums) in one line
         self.file = h5py.File(path, "r+")
         f = self.file
         saved = json.loads(f.attrs.get("config_json", "{}"))
@@ -350,7 +351,7 @@ class TrajectoryWriter:
 def read_trajectory(path) -> dict:
     """Everything in a trajectory file as NumPy arrays (``attrs`` as a dict)."""
     out = {}
-    with h5py.File(path, "r") as f:
+    with _reading(path, "trajectory", "a trajectory written by dpdjax run") as f:
         out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v)
                         for k, v in f.attrs.items()}
 
