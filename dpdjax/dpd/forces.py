@@ -124,8 +124,14 @@ def _pair_weights(r2, i, j, n: int, species, params: DPDParameters, dtype):
     rc = params.cutoff
     mask = (i < n) & (j < n) & (r2 < rc * rc) & (r2 > 0)
     r2_safe = jnp.where(mask, r2, 1.0)
-    inverse_distance = jax.lax.rsqrt(r2_safe)
-    r = r2_safe * inverse_distance
+    if jnp.dtype(r2.dtype) == jnp.float64:
+        # XLA's CPU float64 rsqrt costs 4x a sqrt plus a divide (1.6 ms against 0.4 +
+        # 0.28 ms at P = 339k): the whole float64 force 22 -> 15.6 ms at N = 24,000
+        r = jnp.sqrt(r2_safe)
+        inverse_distance = 1.0 / r
+    else:
+        inverse_distance = jax.lax.rsqrt(r2_safe)
+        r = r2_safe * inverse_distance
     w = jnp.where(mask, 1.0 - r / rc, _MASKED_WEIGHT)                    # S79
     if params.n_species == 1:
         si = sj = None
