@@ -133,3 +133,39 @@ def test_restart_runs_up_to_the_total_steps(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", str(config), "--restart", str(ckpt), "--quiet"]) == 0
     assert "nothing to do" in capsys.readouterr().out
+
+
+def test_ctrl_c_while_stepping_checkpoints_and_the_restart_finishes(tmp_path):
+    # A real SIGINT to a running `dpdjax run` once it reports steps: exit 130 within a
+    # few seconds (it stops at the next 50-step chunk, ~0.1 s here), with a checkpoint
+    # at a chunk boundary; re-running with --restart and no --steps finishes the job at
+    # the config's total run.steps (issue 15: Ctrl-C must stop, and re-running the same
+    # command must complete the original run)
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "c.h5"
+    config = tmp_path / "c.toml"
+    config.write_text(WATER.format(dt=0.01, out=out).replace("steps = 200", "steps = 200000"))
+    cli = "import sys; from dpdjax.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", cli, "run", str(config)],
+                            stderr=subprocess.PIPE, text=True)
+    for line in proc.stderr:                 # the build stages, then the progress lines
+        if line.startswith("step "):
+            break
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 130, rest
+    assert time.perf_counter() - sent < 10
+    ckpt = tmp_path / "c.ckpt.h5"
+    with h5py.File(ckpt, "r") as f:
+        step = int(f.attrs["step"])
+    assert 0 < step < 200000 and step % 50 == 0
+    # finish: a shorter total, so that the test stays short (the checkpoint is of the
+    # same system; only [run] differs)
+    config.write_text(WATER.format(dt=0.01, out=out).replace("steps = 200", f"steps = {step + 100}"))
+    assert main(["run", str(config), "--restart", str(ckpt), "--quiet"]) == 0
+    with h5py.File(ckpt, "r") as f:
+        assert int(f.attrs["step"]) == step + 100
