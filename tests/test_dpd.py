@@ -290,6 +290,7 @@ def test_replay_is_bit_identical_after_forced_reallocation():
     _assert_states_equal(ref, s)
 
 
+@pytest.mark.slow
 def test_overflow_is_replayed_without_dropping_a_pair():
     # A list allocated with no slack (both capacity multipliers 1) at an equilibrated state:
     # the first rebuild that finds a fuller cell or more pairs overflows; the driver must

@@ -32,6 +32,9 @@ SOFTENING_ALLOWANCE = 0.15
 SIGMAS = 4.0
 
 
+
+pytestmark = pytest.mark.slow   # the module fixture builds and runs a GV in water (~100 s)
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     spec = importlib.util.spec_from_file_location("dynamic_mechanics", SCRIPT)

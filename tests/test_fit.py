@@ -70,6 +70,7 @@ def _sheet_case(strain, size=(8.0, 4.0)):
     return fit_cases.SheetCase(SHEET_TARGETS, strain=strain, size=size)
 
 
+@pytest.mark.slow
 def test_sheet_loss_gradient_matches_finite_differences():
     """Adjoint gradient of the S3.1 loss vs Richardson central differences of the loss.
 
@@ -91,6 +92,7 @@ def test_sheet_loss_gradient_matches_finite_differences():
         assert abs(grad[key] - fd) < 1e-6 * norm, (key, grad[key], fd)
 
 
+@pytest.mark.slow
 def test_sheet_fit_recovers_moduli():
     """Start 30% off, recover (K_a, mu, mu_L, c) of S24-S27 to 0.5% (issue target).
 
@@ -187,6 +189,7 @@ def test_fit_rejects_unstable_targets(tmp_path):
         build_case(load_fit_config(path))
 
 
+@pytest.mark.slow
 def test_gas_vesicle_gradient_matches_finite_differences():
     """GV stretching + torsion loss (S74, Fig. S7) in the GV unit set: adjoint vs FD.
 

@@ -133,6 +133,7 @@ def test_cli_errors_write_nothing(tmp_path, capsys):
     assert main(["info", str(tmp_path / "other.h5")]) == 2
 
 
+@pytest.mark.slow
 def test_cli_restart_continues_the_trajectory(tmp_path):
     """`dpdjax run --restart` into the same --out appends to the trajectory, cut back to
     the checkpoint's step, and the continued file equals an uninterrupted run's (float64,

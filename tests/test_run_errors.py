@@ -74,6 +74,7 @@ def test_water_blowup_before_the_first_sample_exits_3_with_output(tmp_path, caps
 
 
 @pytest.mark.parametrize("dt", [0.05, 2e-3])
+@pytest.mark.slow
 def test_shell_blowup_at_large_dt_is_reported_not_reallocated(tmp_path, capsys, dt):
     # the EMB at 500x and 20x the Table S2 dt: the stiff shell explodes, the exploding
     # beads overflow the neighbor list; the run must report the blow-up (exit 3) instead
@@ -135,6 +136,7 @@ def test_restart_runs_up_to_the_total_steps(tmp_path, capsys):
     assert "nothing to do" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_stepping_checkpoints_and_the_restart_finishes(tmp_path):
     # A real SIGINT to a running `dpdjax run` once it reports steps: exit 130 within a
     # few seconds (it stops at the next 50-step chunk, ~0.1 s here), with a checkpoint

@@ -192,6 +192,7 @@ def _conservative_energy_per_fluid_bead(system, positions):
     return float(np.sum(0.5 * a * (1.0 - r) ** 2)) / fluid
 
 
+@pytest.mark.slow
 def test_fluid_relaxation_reaches_the_liquid_and_keeps_the_shell():
     from dpdjax.runner import CoupledRun
 
@@ -221,6 +222,7 @@ def test_fluid_relaxation_reaches_the_liquid_and_keeps_the_shell():
     assert abs(u_lattice / u_longer - 1.0) > 0.02, (u_lattice, u_relaxed, u_longer)
 
 
+@pytest.mark.slow
 def test_gas_count_calibration_gives_the_bulk_density():
     from dpdjax import system as system_module
 
