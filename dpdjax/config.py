@@ -273,11 +273,6 @@ class Config:
         _check_run(run)
         return dataclasses.replace(self, run=run)
 
-    def replace_output(self, **values) -> "Config":
-        out = dict(self.output)
-        out.update(values)
-        return dataclasses.replace(self, output=out)
-
 
 def load_config(path) -> Config:
     """Read and validate a TOML config file (`ConfigError` on any problem)."""

@@ -204,11 +204,6 @@ class CoupledRun:
                               self.leak_capacity)
 
     # ----------------------------------------------------------------- host side
-    def params_at(self, step: int):
-        """DPD parameters of the force at ``step`` (the pressure schedule applied)."""
-        return jax.tree_util.tree_map(np.asarray, self.sim.params_at_step(
-            self.sim.params, jnp.asarray(step, jnp.int32)))
-
     def start(self, positions, velocities):
         """``(state, nbrs)`` from initial arrays (seed from the config).
 

@@ -8,7 +8,6 @@ from dpdjax.dpd.forces import PairTerms, dpd_forces, minimum_image, pair_terms, 
 from dpdjax.dpd.noise import pair_normal, pair_uniform
 from dpdjax.dpd.species import (
     DPDParameters,
-    default_parameters,
     make_parameters,
     species_index,
     validate_box,
@@ -18,7 +17,6 @@ from dpdjax.dpd.species import (
 __all__ = [
     "DPDParameters",
     "PairTerms",
-    "default_parameters",
     "dpd_forces",
     "make_parameters",
     "minimum_image",

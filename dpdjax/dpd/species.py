@@ -35,7 +35,6 @@ __all__ = [
     "DEFAULT_SPECIES",
     "DPDParameters",
     "make_parameters",
-    "default_parameters",
     "water_parameters",
     "species_index",
     "validate_box",
@@ -239,15 +238,6 @@ def water_parameters(
 ) -> DPDParameters:
     """One-species DPD water (Groot-Warren defaults), the fluid of the validation runs."""
     return make_parameters({"water": mass}, a, gamma, kT, DEFAULT_CUTOFF, kernel_power)
-
-
-def default_parameters() -> DPDParameters:
-    """Water, gas and shell beads with the Groot-Warren defaults for every pair.
-
-    The paper's Table 1 (main text) is not available: every pair gets ``a = 25``,
-    ``gamma = 4.5`` and unit mass. Configure real values with `make_parameters`.
-    """
-    return make_parameters({n: 1.0 for n in DEFAULT_SPECIES})
 
 
 def species_index(params: DPDParameters, names: Sequence[str]) -> np.ndarray:

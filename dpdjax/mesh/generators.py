@@ -390,15 +390,6 @@ def _stitch(vertices: np.ndarray, lower: np.ndarray, upper: np.ndarray,
     return np.array(out, dtype=np.int64)
 
 
-def _neighbour_sum(n: int, edges: np.ndarray, values: np.ndarray):
-    """Sum of ``values`` over the edge neighbours of each vertex, and the valence."""
-    i, j = edges[:, 0], edges[:, 1]
-    total = np.zeros((n,) + values.shape[1:])
-    np.add.at(total, i, values[j])
-    np.add.at(total, j, values[i])
-    return total, np.bincount(edges.ravel(), minlength=n)
-
-
 def _unique_edges(triangles: np.ndarray) -> np.ndarray:
     e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     return np.unique(np.sort(e, axis=1), axis=0)
