@@ -22,14 +22,16 @@ Blow-up: the DPD engine checks finiteness at the end of each chunk and carries, 
 every step of the chunk, the largest displacement any bead made in one step. On a
 non-finite state or a one-step displacement above r_c (`dpdjax.dpd.run.ChunkBlowUp`,
 raised before any neighbor-list overflow handling, so that an exploding state is never
-re-allocated for) the chunk is replayed step by step from its (good) start state, which reproduces it exactly (pair-keyed noise, step-keyed
-protocol), to name the first offending step and beads: `BlowUp`. The samples also
+re-allocated for) the chunk is replayed step by step from its (good) start state, which
+reproduces it exactly (pair-keyed noise, step-keyed protocol), to name the first
+offending step and beads: `BlowUp`. The samples also
 record ``max_step_displacement``, the largest move the *coming* step will make.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from collections.abc import Callable
 
@@ -40,8 +42,10 @@ import numpy as np
 from dpdjax import protocols
 from dpdjax import shell_observables as so
 from dpdjax.dpd.run import ChunkBlowUp
-from dpdjax.system import (System, engine_options, log, relax_around_fixed_shell,
-                           unwrap_shell)
+from dpdjax.system import System, engine_options, relax_around_fixed_shell, unwrap_shell
+
+# build and stepping stages with their times (printed by `dpdjax run`)
+log = logging.getLogger("dpdjax")
 
 __all__ = ["BlowUp", "CoupledRun", "RunResult", "MAX_STEP_DISPLACEMENT"]
 

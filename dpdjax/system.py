@@ -584,8 +584,7 @@ def build_system(config: Config, gas_count: int | None = None
         params = params.astype(jnp.float32)
     system = System(config, box, species, params, shell, dtype, gas_index,
                     calibration if shell is not None else {})
-    counts = ", ".join(f"{name} {int(np.sum(species == k))}"
-                       for k, name in enumerate(params.species))
+    counts = ", ".join(f"{name} {count}" for name, count in system.counts().items())
     log.info("placement: %d beads (%s) in a %s box (%.1f s)", len(species), counts,
              " x ".join(f"{b:g}" for b in box), time.perf_counter() - t0)
     return system, positions.astype(dtype), velocities.astype(dtype)

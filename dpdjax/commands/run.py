@@ -6,8 +6,8 @@ existing output without ``--force``, builds the system (or restores a checkpoint
 writes ``OUT.h5`` (trajectory and observables), ``OUT.xdmf`` (ParaView), ``OUT.ckpt.h5``
 (the restart file) and ``OUT.png`` (volume and pressure vs time). ``run.steps`` is the
 run's total: a restart runs what is left of it, ``--steps N`` asks for N steps from the
-start state. Ctrl-C stops at the next chunk boundary with a checkpoint. A blow-up stops the run with a message naming
-the beads and the step; the last good checkpoint is kept.
+start state. Ctrl-C stops at the next chunk boundary with a checkpoint. A blow-up stops
+the run with a message naming the beads and the step; the last good checkpoint is kept.
 
 Exit codes: 0 done, 2 bad input, 3 blow-up, 130 interrupted.
 """

@@ -275,7 +275,8 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
         begins.append(jnp.where(counts > 0, offsets[:, None] + within, pair_capacity))
         bits.append(w)
         bead.append(jnp.broadcast_to(beads[:, None], w.shape))
-        column_base = (jnp.asarray(table, jnp.int32)[cells_q] * cell_capacity)[:, :, None] + (
+        first_slot = jnp.asarray(table, jnp.int32)[cells_q] * cell_capacity   # [Q, S]
+        column_base = first_slot[:, :, None] + (
             _WORD_BITS * jnp.arange(words_per_cell, dtype=jnp.int32))
         base.append(column_base.reshape(w.shape))
     # The four are packed as int32 rows [words, 4] and materialised once (without the

@@ -236,12 +236,11 @@ def _check_pair_capacity(n, box, cutoff, settings, itemsize, extra_capacity=0) -
     volume = float(np.prod(box))
     shell = 4.0 / 3.0 * np.pi * (cutoff + settings.skin) ** 3
     mean_pairs = 0.5 * n * (n / volume) * shell
-    if extra_capacity and (mean_pairs * settings.pair_capacity_multiplier
-                           + n * extra_capacity) > MAX_PAIRS_PER_MEAN * mean_pairs:
+    grown = mean_pairs * settings.pair_capacity_multiplier + n * extra_capacity
+    if extra_capacity and grown > MAX_PAIRS_PER_MEAN * mean_pairs:
         raise ValueError(
             f"neighbor list: re-allocation to {extra_capacity} extra pair slots per bead "
-            f"(~{mean_pairs * settings.pair_capacity_multiplier + n * extra_capacity:.3g} "
-            f"pairs) exceeds {MAX_PAIRS_PER_MEAN:g}x the {mean_pairs:.3g} pairs of "
+            f"(~{grown:.3g} pairs) exceeds {MAX_PAIRS_PER_MEAN:g}x the {mean_pairs:.3g} pairs of "
             f"{n} beads at the mean density {n / volume:.3g} per r_c^3; allowed: at most "
             f"{int((MAX_PAIRS_PER_MEAN - settings.pair_capacity_multiplier) * mean_pairs / n)}"
             " extra slots per bead (the state has collapsed or blown up: reduce dt)")

@@ -477,7 +477,8 @@ def summarize(path) -> str:
             _attr(f, name, path, what, allowed)
         for name in ("particles/species", "frames/step", "leaks/step", "leaks/gas_outside",
                      "leaks/water_inside"):
-            _dataset(f, name, path, what, allowed, read=False)
+            if name not in datasets:           # verified above; _dataset names what lacks
+                _dataset(f, name, path, what, allowed, read=False)
         names = [s.decode() for s in f.attrs["species_names"]]
         species = f["particles/species"][()]
         counts = ", ".join(f"{name} {int(np.sum(species == k))}"
