@@ -19,7 +19,7 @@ Layout (every section and key is listed in `SCHEMA`; see ``configs/*.toml``)::
               water_shell = 100.0 (either order; every present pair defaults below)
     [run]     steps, dt, dtype, chunk_steps, sample_every, frame_every, checkpoint_every,
               leak_every, equilibrate_steps, equilibrate_dt (fluid relaxation around the
-              fixed shell before step 0, `dpdjax.runner.CoupledRun.relax_fluid`)
+              fixed shell before step 0, `dpdjax.runner.Job.relax_fluid`)
     [output]  path (HDF5; the XDMF and the plot sit beside it), plot
     [[load]]  protocol terms, see `dpdjax.protocols` (type = "pressure", "tweezers",
               "torsion", "force")

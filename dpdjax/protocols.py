@@ -2,10 +2,10 @@
 
 * **Pressure** by the water-water repulsion ``a_ww(t)`` (S4.4): `PressureSchedule`
   (``ramp``, ``step``, ``sinusoid`` for an ultrasound-like drive). ``a_ww`` is set at
-  every step inside the compiled chunk (`PressureSchedule.params_fn`, the engine's
-  ``params_fn`` hook): the force of step ``n`` uses ``a_ww(n dt)``. The schedule is a
-  function of the step only, so a restart replays it exactly. The measured pressure is compared with the Groot-Warren equation
-  of state `eos_pressure` (``p = rho k_BT + alpha a rho^2``, Fig. S9).
+  every step inside the compiled chunk (`PressureSchedule.at_step`, called by
+  `dpdjax.simulate`): the force of step ``n`` uses ``a_ww(n dt)``. The schedule is a
+  function of the step only, so a restart replays it exactly. The measured pressure is
+  compared with the Groot-Warren equation of state `eos_pressure` (``p = rho k_BT + alpha a rho^2``, Fig. S9).
 * **Forces on vertex groups**, pure ``jnp`` functions of the unwrapped shell vertices,
   added to the membrane force inside the compiled step:
 
@@ -54,9 +54,18 @@ def eos_pressure(a_ww, density, kT=1.0, alpha=GROOT_WARREN_ALPHA):
     return density * kT + alpha * a_ww * density**2
 
 
+def _pytree(cls, meta):
+    """Register a frozen dataclass as a pytree: ``meta`` fields static, the rest leaves."""
+    data = [f.name for f in dataclasses.fields(cls) if f.name not in meta]
+    return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(meta))
+
+
 @dataclasses.dataclass(frozen=True)
 class PressureSchedule:
     """``a_ww(t)`` of S4.4. Times in tau.
+
+    A pytree: the numbers are leaves (a gradient flows to ``a_end``, the ramp amplitude;
+    a sweep can ``vmap`` over ``period``), the shape of the schedule is static.
 
     Attributes:
       schedule: ``"ramp"`` (``a_start`` until ``t_start``, linear to ``a_end`` at
@@ -85,16 +94,15 @@ class PressureSchedule:
         phase = 2.0 * math.pi * (t - self.t_start) / self.period
         return jnp.where(t < self.t_start, before, before + self.amplitude * jnp.sin(phase))
 
-    def params_fn(self, dt: float):
-        """``(params, step) -> params`` with ``a_ww`` at ``t = step dt``: the per-step hook
-        of `dpdjax.dpd.run.DPDSimulation` (traced inside the compiled step)."""
+    def at_step(self, params: DPDParameters, step, dt) -> DPDParameters:
+        """``params`` with ``a_ww`` at ``t = step dt`` (traced inside the compiled step;
+        a function of the step alone, so a restart or a replay reproduces it)."""
+        dtype = params.conservative.dtype
+        t = jnp.asarray(step, dtype) * jnp.asarray(dt, dtype)
+        return with_water_repulsion(params, self.a_ww(t))
 
-        def at(params: DPDParameters, step) -> DPDParameters:
-            t = jnp.asarray(step, params.conservative.dtype) * jnp.asarray(
-                dt, params.conservative.dtype)
-            return with_water_repulsion(params, self.a_ww(t))
 
-        return at
+_pytree(PressureSchedule, ["schedule"])
 
 
 def with_water_repulsion(params: DPDParameters, a_ww: float) -> DPDParameters:
@@ -113,37 +121,56 @@ def pole_groups(vertices: np.ndarray, axis, fraction: float) -> tuple[np.ndarray
     return np.sort(order[:k]), np.sort(order[-k:])
 
 
-def _spread(n_vertices: int, index: np.ndarray, total: jax.Array) -> jax.Array:
+def _indices(group) -> tuple[int, ...]:
+    """A vertex group as a static (hashable) tuple of ints."""
+    return tuple(int(i) for i in np.asarray(group).ravel())
+
+
+def _spread(n_vertices: int, index: tuple, total: jax.Array) -> jax.Array:
     return jnp.zeros((n_vertices, 3), total.dtype).at[jnp.asarray(index)].add(
         total / len(index))
+
+
+def _unit(axis, dtype):
+    axis = jnp.asarray(axis, dtype)
+    return axis / jnp.linalg.norm(axis)
+
+
+# Vertex loads are pytrees: the vertex groups are static (they fix the shapes), the
+# magnitudes, axes and reference shapes are leaves of the run's parameters
+# (`dpdjax.simulate.Params.loads`), differentiable and sweepable like any other.
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Tweezers:
     """Opposite forces ``-F axis`` on ``bottom`` and ``+F axis`` on ``top`` (S3.2)."""
 
-    bottom: np.ndarray
-    top: np.ndarray
+    bottom: tuple
+    top: tuple
     force: float
     axis: np.ndarray
 
     def forces(self, vertices: jax.Array, step) -> jax.Array:
-        total = jnp.asarray(self.force * self.axis / np.linalg.norm(self.axis),
-                            vertices.dtype)
+        total = jnp.asarray(self.force, vertices.dtype) * _unit(self.axis, vertices.dtype)
         n = vertices.shape[0]
         return _spread(n, self.top, total) - _spread(n, self.bottom, total)
 
     def observe(self, vertices: jax.Array) -> dict:
-        axis = jnp.asarray(self.axis / np.linalg.norm(self.axis), vertices.dtype)
+        axis = _unit(self.axis, vertices.dtype)
         top = jnp.mean(vertices[jnp.asarray(self.top)], 0)
         bottom = jnp.mean(vertices[jnp.asarray(self.bottom)], 0)
         return {"pole_distance": jnp.dot(top - bottom, axis)}
 
 
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+_pytree(Tweezers, ["bottom", "top"])
+
+
+def _rotation(axis: jax.Array, angle) -> jax.Array:
+    """Rodrigues' rotation matrix (traceable: ``angle`` and ``axis`` may be leaves)."""
+    a = axis / jnp.linalg.norm(axis)
+    zero = jnp.zeros((), a.dtype)
+    k = jnp.array([[zero, -a[2], a[1]], [a[2], zero, -a[0]], [-a[1], a[0], zero]])
+    return jnp.eye(3, dtype=a.dtype) + jnp.sin(angle) * k + (1 - jnp.cos(angle)) * (k @ k)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -151,29 +178,32 @@ class Torsion:
     """Ends twisted by ``-theta/2`` (bottom) and ``+theta/2`` (top) about ``axis`` (S3.3).
 
     Attributes:
-      bottom, top: vertex indices of the two ends.
+      bottom, top: vertex indices of the two ends (static).
       reference: ``[n, 3]`` stress-free vertex positions.
       angle: total twist theta (radians).
       stiffness: spring constant per held vertex (k_BT / r_c^2).
       axis: twist axis (unit).
     """
 
-    bottom: np.ndarray
-    top: np.ndarray
+    bottom: tuple
+    top: tuple
     reference: np.ndarray
     angle: float
     stiffness: float
     axis: np.ndarray
 
     def _targets(self, vertices, index, sign):
-        ref = self.reference[index]
-        rotated = (ref - ref.mean(0)) @ _rotation(self.axis, sign * 0.5 * self.angle).T
+        dtype = vertices.dtype
+        ref = jnp.asarray(self.reference, dtype)[jnp.asarray(index)]
+        rotation = _rotation(jnp.asarray(self.axis, dtype),
+                             sign * 0.5 * jnp.asarray(self.angle, dtype))
+        rotated = (ref - ref.mean(0)) @ rotation.T
         x = vertices[jnp.asarray(index)]
-        return x, jnp.mean(x, 0) + jnp.asarray(rotated, vertices.dtype)
+        return x, jnp.mean(x, 0) + rotated
 
     def _spring(self, vertices, index, sign):
         x, target = self._targets(vertices, index, sign)
-        return x, -self.stiffness * (x - target)
+        return x, -jnp.asarray(self.stiffness, vertices.dtype) * (x - target)
 
     def forces(self, vertices: jax.Array, step) -> jax.Array:
         out = jnp.zeros_like(vertices)
@@ -183,7 +213,7 @@ class Torsion:
         return out
 
     def observe(self, vertices: jax.Array) -> dict:
-        axis = jnp.asarray(self.axis / np.linalg.norm(self.axis), vertices.dtype)
+        axis = _unit(self.axis, vertices.dtype)
         out = {}
         for name, index, sign in (("bottom", self.bottom, -1.0), ("top", self.top, 1.0)):
             x, f = self._spring(vertices, index, sign)
@@ -192,11 +222,14 @@ class Torsion:
         return out
 
 
+_pytree(Torsion, ["bottom", "top"])
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ConstantForce:
     """A total force ``force [3]`` spread evenly over the vertices ``group``."""
 
-    group: np.ndarray
+    group: tuple
     force: np.ndarray
 
     def forces(self, vertices: jax.Array, step) -> jax.Array:
@@ -204,6 +237,9 @@ class ConstantForce:
 
     def observe(self, vertices: jax.Array) -> dict:
         return {}
+
+
+_pytree(ConstantForce, ["group"])
 
 
 def _group(mesh, name: str, where: str) -> np.ndarray:
@@ -244,15 +280,16 @@ def make_loads(config, shell) -> tuple[PressureSchedule | None, list]:
                     raise ValueError(f"{where}.groups: {list(load['groups'])}; allowed: two "
                                      "group names")
                 bottom, top = (_group(mesh, g, f"{where}.groups") for g in load["groups"])
-            loads.append(Tweezers(bottom, top, load["force"], axis))
+            loads.append(Tweezers(_indices(bottom), _indices(top), float(load["force"]), axis))
         elif kind == "torsion":
             if len(load["groups"]) != 2:
                 raise ValueError(f"{where}.groups: {list(load['groups'])}; allowed: two "
                                  "group names")
             bottom, top = (_group(mesh, g, f"{where}.groups") for g in load["groups"])
-            loads.append(Torsion(bottom, top, mesh.vertices, load["angle"],
-                                 load["stiffness"], axis / np.linalg.norm(axis)))
+            loads.append(Torsion(_indices(bottom), _indices(top), np.asarray(mesh.vertices),
+                                 float(load["angle"]), float(load["stiffness"]),
+                                 axis / np.linalg.norm(axis)))
         elif kind == "force":
-            loads.append(ConstantForce(_group(mesh, load["group"], f"{where}.group"),
+            loads.append(ConstantForce(_indices(_group(mesh, load["group"], f"{where}.group")),
                                        np.asarray(load["force"], float)))
     return pressure, loads

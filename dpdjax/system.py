@@ -363,7 +363,7 @@ FIXED_SHELL_MASS = 1e12
 
 
 def engine_options(config: Config, params: DPDParameters) -> dict:
-    """Keyword arguments of `dpdjax.dpd.run.DPDSimulation` from the ``[dpd]`` section:
+    """Keyword arguments of `dpdjax.simulate.Simulator` from the ``[dpd]`` section:
     neighbor settings (skin, builder), pair noise, and the shell as a wall species when
     its mutual DPD parameters are zero (its vertex pairs then stay out of the list)."""
     from dpdjax.dpd.neighbors import NeighborSettings
@@ -386,15 +386,16 @@ def relax_around_fixed_shell(params: DPDParameters, box, species: np.ndarray,
     The configurational equilibrium does not depend on the masses, so fluid beads get
     mass 1 (the light gas no longer limits dt) and the shell vertices `FIXED_SHELL_MASS`
     and zero velocity (a fixed wall; no membrane force is needed). Used by the gas-count
-    calibration (`build_system`) and by `dpdjax.runner.CoupledRun.relax_fluid`.
+    calibration (`build_system`) and by `dpdjax.runner.Job.relax_fluid`.
 
-    ``options`` are the engine's keyword arguments (`engine_options`).
+    ``options`` are the simulator's keyword arguments (`engine_options`).
 
     Returns:
-      ``(sim, state, nbrs)`` after ``steps`` (rounded down to a multiple of ``chunk``,
-      at least one chunk), so the caller can go on sampling.
+      ``(driver, params, state)`` after ``steps`` (rounded down to a multiple of
+      ``chunk``, at least one chunk), so the caller can go on sampling.
     """
-    from dpdjax.dpd.run import DPDSimulation
+    from dpdjax.driver import Driver
+    from dpdjax.simulate import Params, Simulator
 
     mass = np.ones(params.n_species)
     is_shell = np.zeros(len(species), bool)
@@ -402,15 +403,17 @@ def relax_around_fixed_shell(params: DPDParameters, box, species: np.ndarray,
         mass[params.index("shell")] = FIXED_SHELL_MASS
         is_shell = species == params.index("shell")
     relax_params = dataclasses.replace(params, mass=jnp.asarray(mass, params.mass.dtype))
-    sim = DPDSimulation(relax_params, box, species, dt=dt, chunk_steps=chunk, **options)
+    driver = Driver(Simulator(relax_params, box, species, **options), chunk)
+    dtype = dtype or positions.dtype
+    run_params = Params(dpd=relax_params.astype(dtype), dt=jnp.asarray(dt, dtype))
     rng = np.random.default_rng(seed)
     v = rng.normal(scale=math.sqrt(kT), size=positions.shape)
     v[is_shell] = 0.0
     v[~is_shell] -= v[~is_shell].mean(0)
-    dtype = dtype or positions.dtype
-    state, nbrs = sim.init(jnp.asarray(positions, dtype), jnp.asarray(v, dtype), seed=seed)
-    state, nbrs, _ = sim.run(state, nbrs, max(1, steps // chunk) * chunk)
-    return sim, state, nbrs
+    state = driver.init(run_params, jnp.asarray(positions, dtype), jnp.asarray(v, dtype),
+                        seed=seed)
+    state, _ = driver.run(run_params, state, max(1, steps // chunk) * chunk)
+    return driver, run_params, state
 
 
 def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.ndarray,
@@ -433,7 +436,7 @@ def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.nda
     species = np.concatenate([np.full(n_v, params.index("shell")),
                               np.full(n_g, params.index("gas"))]).astype(np.int32)
     chunk = 50
-    sim, state, nbrs = relax_around_fixed_shell(
+    driver, run_params, state = relax_around_fixed_shell(
         params, box, species, np.concatenate([vertices, gas]),
         config.fluid["gas_calibration_steps"], _CALIBRATION_DT,
         engine_options(config, params),
@@ -441,7 +444,7 @@ def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.nda
     tree = cKDTree(vertices, boxsize=box)
     counts = []
     for _ in range(_CALIBRATION_SNAPSHOTS):
-        state, nbrs, _ = sim.run(state, nbrs, chunk)
+        state, _ = driver.run(run_params, state, chunk)
         distance, _ = tree.query(np.mod(np.asarray(state.positions[n_v:]), box))
         counts.append(int(np.sum(distance > GAS_CORE_DEPTH)))
     measured = float(np.mean(counts)) / core_volume

@@ -205,16 +205,14 @@ def run_command(args) -> int:
     if config.run["dtype"] == "float64":
         jax.config.update("jax_enable_x64", True)
     from dpdjax import io
-    from dpdjax.runner import CoupledRun
+    from dpdjax.runner import Job
     from dpdjax.system import build_for_checkpoint, build_system
 
     system, positions, velocities = (build_system(config) if checkpoint_data is None else
                                      build_for_checkpoint(config, checkpoint_data))
-    run = CoupledRun(system)
-    if checkpoint_data is not None:
-        state, nbrs = run.restore(checkpoint_data)
-    else:
-        state, nbrs = run.start(positions, velocities)
+    run = Job(system)
+    state = (run.restore(checkpoint_data) if checkpoint_data is not None
+             else run.start(positions, velocities))
     stop = {"flag": False}
 
     def on_sigint(signum, frame):
@@ -241,9 +239,9 @@ def run_command(args) -> int:
             if checkpoint_data is None:
                 writer.write_frame(run, state)
             result = run.advance(
-                state, nbrs, n_steps, writer=writer,
+                state, n_steps, writer=writer,
                 progress=_progress_printer(args.quiet), stop=lambda: stop["flag"],
-                checkpoint=lambda s, n: io.write_checkpoint(paths["checkpoint"], run, s, n))
+                checkpoint=lambda s: io.write_checkpoint(paths["checkpoint"], run, s))
     finally:
         signal.signal(signal.SIGINT, previous)
     io.write_xdmf(paths["h5"], paths["xdmf"])

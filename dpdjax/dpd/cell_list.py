@@ -410,11 +410,17 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
     update._dpdjax_cell_list = True
     update.and_flag = update_and_flag      # (neighbors, rebuilt), for the rebuild count
 
-    def allocate(position, extra_capacity: int = 0, **kwargs):
+    def allocate(position, extra_capacity: int = 0, capacity=None, **kwargs):
+        """The list at ``position``; ``capacity = (cell, pair)`` fixes both buffer sizes
+        (an ensemble's replicas share one shape) instead of measuring them."""
         if kwargs:
             raise ValueError(f"cell_list: unsupported allocate arguments {sorted(kwargs)}")
         position = jnp.asarray(position)
         n = position.shape[0]
+        error = partition.PartitionError(jnp.zeros((), jnp.uint8))
+        if capacity is not None:
+            cell_capacity, pair_capacity = (int(c) for c in capacity)
+            return make(position, cell_capacity, round_capacity(pair_capacity), error)
         key = np.asarray(_cell_index(position, grid))
         if wall_ids is not None:
             key = np.delete(key, np.asarray(wall_ids))
@@ -422,7 +428,6 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
         cell_capacity = max(1, int(occupancy * capacity_multiplier) + extra_capacity)
         n_pairs = _count_pairs(np.asarray(position, float), box, list_cutoff, wall)
         pair_capacity = round_capacity(n_pairs * pair_capacity_multiplier + n * extra_capacity)
-        error = partition.PartitionError(jnp.zeros((), jnp.uint8))
         return make(position, cell_capacity, pair_capacity, error)
 
     return partition.NeighborListFns(allocate, update)

@@ -7,7 +7,7 @@ closer than ``r_c + skin`` at the positions where it was last built (its
 capacity, as soon as any bead has moved more than ``skin / 2`` since then (the half-skin
 criterion: two beads that approach each other then close at most ``skin``, so no pair
 within ``r_c`` is missing). A rebuild that does not fit the capacity sets
-``did_buffer_overflow``; the driver (`dpdjax.dpd.run`) then re-allocates and replays.
+``did_buffer_overflow``; the driver (`dpdjax.driver`) then re-allocates and replays.
 
 Two builders sit behind the same interface (``NeighborSettings.builder``):
 
@@ -50,6 +50,8 @@ __all__ = [
     "neighbor_list_fns",
     "check_capacity",
     "allocate",
+    "allocate_at",
+    "capacity_of",
     "reallocate",
     "update",
     "canonical_order",
@@ -370,6 +372,22 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
     idx, overflow = _pairs(neighbors, capacity)
     return PairList(neighbors, overflow | neighbors.did_buffer_overflow.astype(bool), zero,
                     idx)
+
+
+def capacity_of(pair_list: PairList) -> tuple[int, int]:
+    """``(cell_capacity, pair_capacity)`` of a ``"cells"`` list (host ints)."""
+    return int(pair_list.cell_list_capacity), int(pair_list.idx.shape[-1])
+
+
+def allocate_at(fns, positions: jax.Array, capacity: tuple[int, int]) -> PairList:
+    """A ``"cells"`` list at ``positions`` with the given ``(cell, pair)`` capacities
+    (so that the replicas of an ensemble share one shape; host call)."""
+    if not getattr(fns.update, "_dpdjax_cell_list", False):
+        raise ValueError("neighbor_builder: a fixed capacity (ensembles) needs the "
+                         "'cells' builder; allowed: 'cells'")
+    neighbors = fns.allocate(positions, capacity=capacity)
+    zero = jnp.zeros((), jnp.int32)
+    return PairList(neighbors, neighbors.did_buffer_overflow.astype(bool), zero)
 
 
 def reallocate(fns, pair_list: PairList, extra_capacity: int,

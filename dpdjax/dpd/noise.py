@@ -42,9 +42,15 @@ NOISE_STREAM = np.uint32(0x4450446E)
 
 def _step_key(seed: jax.Array, step: jax.Array) -> tuple[jax.Array, jax.Array]:
     """A Threefry key for one time step: ``threefry((seed, NOISE_STREAM), (step, 0))``."""
-    key = (jnp.asarray(seed).astype(jnp.uint32), jnp.asarray(NOISE_STREAM))
-    words = threefry_2x32(key, jnp.stack([jnp.asarray(step).astype(jnp.uint32),
-                                          jnp.zeros((), jnp.uint32)]))
+    seed = jnp.asarray(seed).astype(jnp.uint32)
+    step = jnp.asarray(step).astype(jnp.uint32)
+    # every word is made a function of both seed and step (times zero: the values are
+    # unchanged), so that under vmap (replicas with their own seed or step) all four are
+    # batched alike: jax 0.12's threefry batching fails on a batched seed beside a
+    # constant word
+    zero = seed * np.uint32(0) + step * np.uint32(0)
+    key = (seed + zero, zero + NOISE_STREAM)
+    words = threefry_2x32(key, jnp.stack([step + zero, zero]))
     return words[0], words[1]
 
 

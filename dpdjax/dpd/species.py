@@ -35,6 +35,7 @@ __all__ = [
     "DEFAULT_SPECIES",
     "DPDParameters",
     "make_parameters",
+    "random_fluid",
     "water_parameters",
     "species_index",
     "validate_box",
@@ -94,8 +95,15 @@ class DPDParameters:
 
     @property
     def random_amplitude(self) -> jax.Array:
-        """``[S, S]`` ``sigma_ab = sqrt(2 k_BT gamma_ab)`` (fluctuation-dissipation, S4.1)."""
-        return jnp.sqrt(2.0 * self.kT * self.dissipative)
+        """``[S, S]`` ``sigma_ab = sqrt(2 k_BT gamma_ab)`` (fluctuation-dissipation, S4.1).
+
+        Differentiable everywhere: at ``gamma_ab = 0`` (e.g. the shell-shell pairs) the
+        true derivative is infinite; it is taken as 0 there (the square root of a
+        ``where``-guarded argument), so that 0 x inf does not make d/dk_BT NaN.
+        """
+        variance = 2.0 * self.kT * self.dissipative
+        positive = variance > 0
+        return jnp.where(positive, jnp.sqrt(jnp.where(positive, variance, 1.0)), 0.0)
 
     @property
     def n_species(self) -> int:
@@ -272,3 +280,34 @@ def validate_box(box, cutoff: float) -> np.ndarray:
                 f"allowed: box >= 2 r_c in every direction"
             )
     return sides
+
+
+def random_fluid(key: jax.Array, n: int, box, params: DPDParameters, species=None,
+                 dtype=None) -> tuple[jax.Array, jax.Array]:
+    """Uniformly random positions and Maxwell-Boltzmann velocities with zero momentum.
+
+    Args:
+      key: a ``jax.random`` key.
+      n: number of beads.
+      box: ``[3]`` box sides.
+      params: for the masses and ``k_BT``.
+      species: ``[N]`` species ids (None for one species).
+      dtype: float dtype of the arrays (default: JAX's default float).
+
+    Returns:
+      ``positions [N, 3]`` in ``[0, box)`` and ``velocities [N, 3]``.
+    """
+    dtype = dtype or jnp.zeros(()).dtype
+    kpos, kvel = jax.random.split(key)
+    box = jnp.asarray(box, dtype)
+    positions = jax.random.uniform(kpos, (n, 3), dtype) * box
+    if species is None:
+        masses = jnp.broadcast_to(params.mass[0], (n,))
+    else:
+        masses = params.mass[jnp.asarray(species)]
+    masses = masses.astype(dtype)
+    velocities = jax.random.normal(kvel, (n, 3), dtype) * jnp.sqrt(
+        params.kT.astype(dtype) / masses)[:, None]
+    momentum = jnp.sum(masses[:, None] * velocities, axis=0)
+    velocities = velocities - momentum / jnp.sum(masses)
+    return positions, velocities

@@ -19,7 +19,7 @@ Trajectory file layout (all lengths in r_c, times in tau)::
 A checkpoint is a separate small HDF5 file with the `MDState` fields, the neighbor
 list's ``reference_position`` and extra capacity, the step, the seed, the gas count and
 the config:
-everything `dpdjax.runner.CoupledRun.restore` needs for a bit-identical continuation.
+everything `dpdjax.runner.Job.restore` needs for a bit-identical continuation.
 It is written to a temporary name and renamed over the old one, so a crash or a
 blow-up while writing never loses the last good checkpoint.
 """
@@ -229,7 +229,7 @@ class TrajectoryWriter:
 
     Args:
       path: output file (refused if it exists and not ``force``).
-      run: the `dpdjax.runner.CoupledRun` (for the system and its config).
+      run: the `dpdjax.runner.Job` (for the system and its config).
       force: overwrite an existing file.
       resume_step: continue an existing file of the same system instead (a restart from
         the checkpoint of this step): every time series is cut back to the rows at or
@@ -316,7 +316,7 @@ class TrajectoryWriter:
         _append(frames["velocities"], np.asarray(state.velocities)[None])
         if "shell_positions" in frames:
             _append(frames["shell_positions"],
-                    np.asarray(run.shell_vertices(state.positions))[None])
+                    np.asarray(run.sim.shell_vertices(state.positions))[None])
         self.file.flush()
 
     def append_observables(self, observables: dict):
@@ -366,14 +366,16 @@ def read_trajectory(path) -> dict:
 _STATE_FIELDS = ("positions", "velocities", "forces", "displacement")
 
 
-def write_checkpoint(path, run, state, nbrs) -> pathlib.Path:
+def write_checkpoint(path, run, state) -> pathlib.Path:
     """Write a restart file atomically (temporary name, then rename).
+
+    ``run`` is the `dpdjax.runner.Job`, ``state`` its `dpdjax.simulate.State`.
 
     Refuses a state with non-finite positions or velocities, so a blow-up never
     replaces the last good checkpoint.
     """
     path = pathlib.Path(path)
-    arrays = {k: np.asarray(getattr(state, k)) for k in _STATE_FIELDS}
+    arrays = {k: np.asarray(getattr(state.md, k)) for k in _STATE_FIELDS}
     if not (np.isfinite(arrays["positions"]).all() and np.isfinite(arrays["velocities"]).all()):
         raise ValueError("checkpoint: refusing to write a non-finite state")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -385,11 +387,11 @@ def write_checkpoint(path, run, state, nbrs) -> pathlib.Path:
         _sign_text(f.attrs, _CHECKPOINT_TEXT)
         f.attrs["step"] = int(state.step)
         f.attrs["seed"] = int(state.seed)
-        f.attrs["extra_capacity"] = int(run.sim.stats.extra_capacity)
+        f.attrs["extra_capacity"] = int(run.driver.stats.extra_capacity)
         f.attrs["gas_count"] = int(len(run.system.gas_index))
         for k, v in arrays.items():
             _checked_dataset(f, k, v)
-        _checked_dataset(f, "reference_position", np.asarray(nbrs.reference_position))
+        _checked_dataset(f, "reference_position", np.asarray(state.pairs.reference_position))
     os.replace(tmp, path)
     return path
 

@@ -1,0 +1,516 @@
+"""The pure simulator: ``init_fn``, ``step_fn``, ``chunk_fn`` over explicit states and
+parameters (DPD fluid S79-S80, modified velocity-Verlet S81-S84, shell S9/S14 + S33).
+
+Modelled on jax-md's ``init_fn, apply_fn = simulate.nve(...)``: a `Simulator` is built
+once from the *static* description of a system (box, species of every bead, shell
+topology, neighbor-list settings, what is sampled) and holds no numbers that a user may
+want to change; every such number is a leaf of the `Params` pytree handed to each call:
+
+* ``dpd``: the `dpdjax.dpd.species.DPDParameters` (``a_ab``, ``gamma_ab``, masses,
+  ``k_BT``);
+* ``dt``: the time step;
+* ``membrane``, ``reference``: the `dpdjax.membrane.MembraneParams` (K_a, mu, kappa_b,
+  ...) and the stress-free `dpdjax.membrane.Reference` geometry (l0, A0, theta0, ...);
+* ``pressure``: the `dpdjax.protocols.PressureSchedule` (``a_ww(t)``, S4.4), or None;
+* ``loads``: the vertex loads (`dpdjax.protocols.Tweezers`, ``Torsion``,
+  ``ConstantForce``), pytrees whose magnitudes are leaves.
+
+So a new value of any of them reuses the compiled chunk (nothing is baked in as a
+constant), ``jax.grad`` of an observable of a run flows to all of them, and ``jax.vmap``
+sweeps any of them (or the seed) over replicas. The functions are pure; the host loop
+that reads the overflow and blow-up flags and re-allocates is `dpdjax.driver.Driver`.
+
+The state is a `State`: the integrator's `dpdjax.integrate.MDState` and the neighbor
+list (`dpdjax.dpd.neighbors.PairList`), whose capacity is a static shape. A chunk
+reports, besides its samples, whether any rebuild overflowed that capacity, whether the
+state stayed finite and the largest one-step move of any bead (`Report`); acting on those
+needs the host (a new capacity is a new shape).
+
+Gradients (`rollout`): a run of ``n_chunks x chunk_steps`` steps under ``lax.scan``
+with each chunk ``jax.checkpoint``-ed stores only the chunk-start states on the forward
+pass and recomputes one chunk at a time on the backward pass. What is and is not
+differentiable:
+
+* the pair noise is keyed on (seed, step, i, j) (`dpdjax.dpd.noise`), so a run is a
+  deterministic function of its parameters and initial state;
+* the neighbor-list rebuild decisions (half-skin rule) and the pair order are integer
+  functions of the positions with zero derivative; a rebuild changes which pairs beyond
+  ``r_c`` are listed (all with zero force) and the order of the force sums, i.e. the
+  trajectory by round-off only, so the derivative ignores them correctly;
+* ``sigma = sqrt(2 k_BT gamma)`` has an infinite derivative at ``gamma = 0``; the pair
+  tables of the project put ``gamma = 0`` on the shell-shell pairs, which never enter
+  the list, so `dpdjax.dpd.species.DPDParameters.random_amplitude` takes the derivative
+  there as 0 (a subgradient) instead of 0 x inf = NaN poisoning d/dk_BT;
+* the periodic wrap and the shell unwrapping shift by whole box lengths (zero
+  derivative), so d(wrapped)/d(unwrapped) is the identity.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dpdjax import integrate, observables
+from dpdjax import membrane as mb
+from dpdjax import shell_observables as so
+from dpdjax.dpd import cell_list as _cell_list
+from dpdjax.dpd import forces as _forces
+from dpdjax.dpd import neighbors as _neighbors
+from dpdjax.dpd import noise as _noise
+from dpdjax.dpd.species import DPDParameters, validate_box
+
+__all__ = ["Params", "State", "Report", "Shell", "Simulator", "rollout", "cast_params",
+           "SAMPLES"]
+
+# What a chunk records every ``sample_every`` steps: nothing, the fluid observables
+# (`Simulator.fluid_sample`), or the coupled-run observables (`Simulator.coupled_sample`).
+SAMPLES = (None, "fluid", "coupled")
+
+
+def _dataclass_pytree(cls, meta=()):
+    data = [f.name for f in dataclasses.fields(cls) if f.name not in meta]
+    jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(meta))
+    return cls
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Every number of a run that may change without a recompilation (a pytree).
+
+    Attributes:
+      dpd: `DPDParameters`.
+      dt: ``[]`` time step (tau).
+      membrane: `dpdjax.membrane.MembraneParams`, or None without a shell.
+      reference: `dpdjax.membrane.Reference` (stress-free geometry; its integer
+        topology arrays are leaves too: differentiate with ``allow_int=True`` or with
+        respect to a sub-tree, e.g. ``params.membrane``).
+      pressure: `dpdjax.protocols.PressureSchedule` or None.
+      loads: tuple of vertex loads (`dpdjax.protocols`).
+    """
+
+    dpd: DPDParameters
+    dt: jax.Array
+    membrane: mb.MembraneParams | None = None
+    reference: mb.Reference | None = None
+    pressure: Any = None
+    loads: tuple = ()
+
+    def replace(self, **changes) -> "Params":
+        return dataclasses.replace(self, **changes)
+
+
+_dataclass_pytree(Params)
+
+
+@dataclasses.dataclass(frozen=True)
+class State:
+    """The dynamic state of a run (a pytree): integrator state and neighbor list."""
+
+    md: integrate.MDState
+    pairs: _neighbors.PairList
+
+    @property
+    def positions(self) -> jax.Array:
+        return self.md.positions
+
+    @property
+    def velocities(self) -> jax.Array:
+        return self.md.velocities
+
+    @property
+    def step(self) -> jax.Array:
+        return self.md.step
+
+    @property
+    def seed(self) -> jax.Array:
+        return self.md.seed
+
+
+_dataclass_pytree(State)
+
+
+@dataclasses.dataclass(frozen=True)
+class Report:
+    """What a chunk reports besides its end state (a pytree; batched under ``vmap``).
+
+    Attributes:
+      samples: the samples stacked along a leading axis (None when nothing is sampled).
+      finite: ``[]`` bool, positions and velocities finite at the end.
+      overflow: ``[]`` bool, a rebuild in the chunk did not fit the list's capacity (its
+        results are then invalid: re-allocate and replay, `dpdjax.driver.Driver`).
+      rebuilds: ``[]`` int32 neighbor-list rebuilds in the chunk.
+      max_move: ``[]`` largest displacement of any bead in any one step of the chunk.
+    """
+
+    samples: Any
+    finite: jax.Array
+    overflow: jax.Array
+    rebuilds: jax.Array
+    max_move: jax.Array
+
+
+_dataclass_pytree(Report)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Shell:
+    """The static part of a shell: which beads it is and how its energy is assembled.
+
+    Attributes:
+      n_vertices: the shell's vertices are beads ``0 .. n_vertices - 1``.
+      tree: `dpdjax.system.SpanningTree` that unwraps it (`dpdjax.system.unwrap_shell`).
+      model: `dpdjax.membrane.MembraneModel` (which energy terms are on).
+      axis: ``[3]`` axis of the diameters when the reference has no tip vertices.
+    """
+
+    n_vertices: int
+    tree: Any
+    model: mb.MembraneModel
+    axis: np.ndarray
+
+
+def cast_params(tree, dtype):
+    """Every floating leaf of ``tree`` cast to ``dtype`` (integer leaves kept)."""
+    def cast(x):
+        x = jnp.asarray(x)
+        return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
+
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def _masses(dpd: DPDParameters, species, n: int) -> jax.Array:
+    if species is None:
+        return jnp.broadcast_to(dpd.mass[0], (n,))
+    return dpd.mass[species]
+
+
+def _wall_mask(params: DPDParameters, species, wall_species) -> np.ndarray | None:
+    """``[N]`` bool mask of the beads of ``wall_species`` (checked: zero mutual a, gamma)."""
+    if not wall_species:
+        return None
+    ids = [params.index(name) for name in wall_species]
+    a = np.asarray(params.conservative)
+    gamma = np.asarray(params.dissipative)
+    for s in ids:
+        for t in ids:
+            if a[s, t] != 0 or gamma[s, t] != 0:
+                raise ValueError(
+                    f"wall_species: {params.species[s]}-{params.species[t]} pairs have "
+                    f"a = {a[s, t]:g}, gamma = {gamma[s, t]:g}; allowed: species whose "
+                    "mutual a and gamma are 0")
+    if species is None:
+        raise ValueError("wall_species: needs per-bead species ids; allowed: an [N] int "
+                         "array with wall_species")
+    return np.isin(np.asarray(species), ids)
+
+
+ExtraForce = Callable[[Params, jax.Array, jax.Array, jax.Array, Any], jax.Array]
+
+
+class Simulator:
+    """The static description of a system and its pure functions.
+
+    Args:
+      dpd: the `DPDParameters` of the system: its static fields (species names,
+        cutoff, kernel powers) and, for ``wall_species``, the zero mutual a and gamma are
+        read here; its values are a default only (`Params` carries the run's).
+      box: scalar or ``[3]`` box sides (each >= 2 r_c).
+      species: ``[N]`` int species ids; None for a one-species fluid.
+      shell: `Shell`, or None for a fluid alone.
+      lam: ``lambda`` of S82 (static).
+      neighbor_settings: `dpdjax.dpd.neighbors.NeighborSettings`.
+      noise: ``"gaussian"`` or ``"uniform"`` pair noise.
+      sample: one of `SAMPLES`, or a callable ``(params, state) -> pytree``.
+      sample_every: steps between samples (a chunk's length must be a multiple of it).
+      wall_species: names of species whose mutual pairs carry no DPD force (the shell
+        vertices, held together by the membrane energy): the ``"cells"`` builder leaves
+        their pairs out of the list. Their mutual a, gamma are then fixed at zero (a
+        value in `Params` for them has no effect).
+      extra_force: optional ``(params, positions, velocities, step, pairs) -> [N, 3]``
+        added to the force (e.g. a wall's body force in an experiment).
+      region: ``[N]`` int region of every bead for the coupled virial (1 outside, 0
+        inside the shell, -1 not counted); default from the species.
+    """
+
+    def __init__(self, dpd: DPDParameters, box, species=None, shell: Shell | None = None,
+                 lam: float = integrate.DEFAULT_LAMBDA,
+                 neighbor_settings: _neighbors.NeighborSettings = _neighbors.NeighborSettings(),
+                 noise: str = "gaussian", sample=None, sample_every: int = 1,
+                 wall_species: tuple[str, ...] = (), extra_force: ExtraForce | None = None,
+                 region=None):
+        self.box = validate_box(box, dpd.cutoff)
+        if dpd.n_species > 1 and species is None:
+            raise ValueError("species: per-bead species ids are required for "
+                             f"{dpd.n_species} species; allowed: an [N] int array")
+        if species is not None:
+            species = np.asarray(species, dtype=np.int32)
+            if species.size and (species.min() < 0 or species.max() >= dpd.n_species):
+                raise ValueError(f"species: ids must lie in [0, {dpd.n_species})")
+        if noise not in _noise.NOISE_KINDS:
+            raise ValueError(f"noise: {noise!r}; allowed: {', '.join(_noise.NOISE_KINDS)}")
+        if not (callable(sample) or sample in SAMPLES):
+            raise ValueError(f"sample: {sample!r}; allowed: None, 'fluid', 'coupled' or a "
+                             "function (params, state) -> pytree")
+        if int(sample_every) < 1:
+            raise ValueError(f"sample_every: {sample_every}; allowed: >= 1")
+        self.species_names = dpd.species
+        self.n_species = dpd.n_species
+        self.cutoff = dpd.cutoff
+        self.species_host = species
+        self.species = None if species is None else jnp.asarray(species)
+        self.shell = shell
+        self.lam = float(lam)
+        self.settings = neighbor_settings
+        self.noise = noise
+        self.sample = sample
+        self.sample_every = int(sample_every)
+        self.wall_species = tuple(wall_species)
+        self.extra_force = extra_force
+        wall = _wall_mask(dpd, species, self.wall_species)
+        self.neighbor_fns = _neighbors.neighbor_list_fns(self.box, dpd.cutoff,
+                                                         neighbor_settings, wall)
+        if region is None and species is not None:
+            region = np.full(len(species), 1, np.int32)
+            for name, value in (("shell", -1), ("gas", 0)):
+                if shell is not None and name in dpd.species:
+                    region[species == dpd.species.index(name)] = value
+        self.region = None if region is None else jnp.asarray(region, jnp.int32)
+
+    @property
+    def n_vertices(self) -> int:
+        return 0 if self.shell is None else self.shell.n_vertices
+
+    # -------------------------------------------------------------- host: allocation
+    def allocate(self, positions, extra_capacity: int = 0, capacity=None
+                 ) -> _neighbors.PairList:
+        """A neighbor list at ``positions`` (host: its capacity is a static shape).
+
+        Args:
+          positions: ``[N, 3]`` (wrapped or not).
+          extra_capacity: extra slots (per cell, and per bead in the pair list).
+          capacity: ``(cell_capacity, pair_capacity)`` to use instead of the measured
+            ones (one shape for all replicas of an ensemble; ``"cells"`` builder only).
+        """
+        positions = jnp.mod(jnp.asarray(positions), jnp.asarray(self.box,
+                                                               jnp.asarray(positions).dtype))
+        _neighbors.check_capacity(positions, self.box, self.cutoff, self.settings,
+                                  extra_capacity)
+        if capacity is not None:
+            return _neighbors.allocate_at(self.neighbor_fns, positions, capacity)
+        return _neighbors.allocate(self.neighbor_fns, positions, extra_capacity,
+                                   self.settings.capacity_multiplier)
+
+    # -------------------------------------------------------------- pure functions
+    def dpd_at(self, params: Params, step) -> DPDParameters:
+        """The DPD parameters of the force evaluated at ``step`` (pressure schedule)."""
+        if params.pressure is None:
+            return params.dpd
+        return params.pressure.at_step(params.dpd, step, params.dt)
+
+    def shell_vertices(self, positions: jax.Array) -> jax.Array:
+        """``[n_v, 3]`` unwrapped shell vertices of wrapped bead ``positions``."""
+        from dpdjax.system import unwrap_shell
+
+        return unwrap_shell(positions[: self.n_vertices], self.shell.tree,
+                            jnp.asarray(self.box, positions.dtype))
+
+    def shell_force(self, params: Params, positions: jax.Array, step) -> jax.Array:
+        """``[N, 3]`` membrane force ``-grad U`` (S9/S14 + S33, autodiff) plus the loads,
+        on the vertex rows; zero on the fluid rows."""
+        vertices = self.shell_vertices(positions)
+        shell = self.shell
+
+        def energy(x):
+            return mb.membrane_energy(x, params.reference, params.membrane, shell.model)
+
+        f = -jax.grad(energy)(vertices)
+        for load in params.loads:
+            f = f + load.forces(vertices, step)
+        rest = jnp.zeros((positions.shape[0] - self.n_vertices, 3), positions.dtype)
+        return jnp.concatenate([f, rest])
+
+    def force(self, params: Params, positions, velocities, step, pairs, seed) -> jax.Array:
+        """``[N, 3]`` total force at ``step``: DPD pairs (Eqs. 1-3), shell, extra term."""
+        dtype = positions.dtype
+        dpd = self.dpd_at(params, step)
+        f = _forces.dpd_forces(positions, velocities, self.species, pairs.idx, dpd,
+                               jnp.asarray(self.box, dtype), seed, step,
+                               jnp.asarray(params.dt, dtype), self.noise)
+        if self.shell is not None:
+            f = f + self.shell_force(params, positions, step)
+        if self.extra_force is not None:
+            f = f + self.extra_force(params, positions, velocities, step, pairs)
+        return f
+
+    def init_fn(self, params: Params, positions, velocities, pairs, seed=0,
+                step=0) -> State:
+        """The `State` at ``positions`` (wrapped into the box), with the forces at
+        ``step`` (``f(t_0)`` of S81); ``pairs`` from `allocate` at these positions."""
+        positions = jnp.mod(positions, jnp.asarray(self.box, positions.dtype))
+        seed = jnp.asarray(seed, jnp.uint32)
+
+        def force_fn(x, v, n, nbrs):
+            return self.force(params, x, v, n, nbrs, seed)
+
+        md = integrate.init_state(positions, velocities, force_fn, pairs, seed, step)
+        return State(md, pairs)
+
+    def step_fn(self, params: Params, state: State) -> State:
+        """One modified velocity-Verlet step S81-S84 (the list refreshed between S81 and
+        S83, half-skin rule)."""
+        md = state.md
+        dpd = self.dpd_at(params, md.step + 1)
+        masses = _masses(dpd, self.species, md.positions.shape[0])
+
+        def force_fn(x, v, n, nbrs):
+            return self.force(params, x, v, n, nbrs, md.seed)
+
+        md, pairs = integrate.modified_velocity_verlet_step(
+            md, state.pairs, force_fn, masses, params.dt,
+            shift_fn=integrate.periodic_shift(self.box), lam=self.lam,
+            prepare_fn=lambda x, nbrs: _neighbors.update(nbrs, x))
+        return State(md, pairs)
+
+    def sample_fn(self, params: Params, state: State):
+        """The chunk's sample of ``state`` (`SAMPLES`), or None."""
+        if self.sample is None:
+            return None
+        if callable(self.sample):
+            return self.sample(params, state)
+        if self.sample == "fluid":
+            return self.fluid_sample(params, state)
+        return self.coupled_sample(params, state)
+
+    def chunk_fn(self, params: Params, state: State, n_steps: int) -> tuple[State, Report]:
+        """``n_steps`` steps under ``lax.scan`` (``n_steps`` static, a multiple of
+        ``sample_every`` when sampling); pure: ``jit``, ``vmap`` and ``grad`` apply."""
+        every = self.sample_every if self.sample is not None else 1
+        if n_steps % every:
+            raise ValueError(f"n_steps: {n_steps}; allowed: a multiple of sample_every = "
+                             f"{every}")
+
+        def inner(carry, _):
+            s, max_move = carry
+            new = self.step_fn(params, s)
+            # the exact move of this step (the unwrapped displacement's increment); NaN
+            # propagates through max, so a non-finite step also shows here
+            move = _cell_list.max_squared_norm(
+                jax.lax.stop_gradient(new.md.displacement - s.md.displacement).T)
+            return (new, jnp.maximum(max_move, move)), None
+
+        def outer(carry, _):
+            carry, _ = jax.lax.scan(inner, carry, None, length=every)
+            return carry, self.sample_fn(params, carry[0])
+
+        zero = jnp.zeros((), state.md.positions.dtype)
+        (end, max_move), samples = jax.lax.scan(outer, (state, zero), None,
+                                                length=n_steps // every)
+        finite = jnp.all(jnp.isfinite(end.md.positions)) & jnp.all(
+            jnp.isfinite(end.md.velocities))
+        report = Report(samples, finite, end.pairs.did_buffer_overflow,
+                        end.pairs.rebuilds - state.pairs.rebuilds, jnp.sqrt(max_move))
+        return end, report
+
+    # -------------------------------------------------------------- observables
+    def masses(self, params: Params, n: int) -> jax.Array:
+        return _masses(params.dpd, self.species, n)
+
+    def fluid_sample(self, params: Params, state: State) -> dict[str, jax.Array]:
+        """Fluid observables: temperature, pressure parts, momentum, MSD.
+
+        Returns:
+          dict with ``temperature []``, ``pressure_kinetic``, ``pressure_conservative``,
+          ``pressure_dissipative``, ``pressure_random`` (``[]`` each, ``tr(P) / 3``),
+          ``pressure_tensor [3, 3]`` (total), ``momentum [3]``, ``msd []``.
+        """
+        md = state.md
+        dtype = md.positions.dtype
+        dpd = self.dpd_at(params, md.step)
+        masses = _masses(dpd, self.species, md.positions.shape[0]).astype(dtype)
+        tensor = observables.pressure_tensor(
+            md.positions, md.velocities, masses, self.species, state.pairs.idx, dpd,
+            self.box, md.seed, md.step, jnp.asarray(params.dt, dtype), self.noise)
+        out = {f"pressure_{k}": observables.scalar_pressure(v)
+               for k, v in tensor._asdict().items()}
+        out.update(
+            temperature=observables.kinetic_temperature(md.velocities, masses),
+            pressure_tensor=tensor.total,
+            momentum=observables.total_momentum(md.velocities, masses),
+            msd=observables.mean_squared_displacement(md.displacement),
+        )
+        return out
+
+    def coupled_sample(self, params: Params, state: State) -> dict[str, jax.Array]:
+        """The coupled run's raw observables (turned into pressures and temperatures on
+        the host by `dpdjax.runner.observables`): the region-resolved virial, the
+        ``a_ab`` table of the step, per-species kinetic sums, the largest move the coming
+        step will make, and the shell's volume, area, wall pressures, diameters, elastic
+        and bending energies and the loads' observables."""
+        md = state.md
+        x, v = md.positions, md.velocities
+        dtype = x.dtype
+        dpd = self.dpd_at(params, md.step)
+        dt = jnp.asarray(params.dt, dtype)
+        masses = _masses(dpd, self.species, x.shape[0]).astype(dtype)
+        box = jnp.asarray(self.box, dtype)
+        terms = _forces.pair_terms(x, v, self.species, state.pairs.idx, dpd, box, md.seed,
+                                   md.step, dt, self.noise)
+        out = so.region_virial(terms, x, v, self.species, dpd, self.region, 2)
+        out["conservative"] = dpd.conservative          # the virial is recorded without it
+        kinetic = masses * jnp.sum(v * v, axis=-1)
+        out["kinetic_species"] = jnp.zeros(self.n_species, dtype).at[self.species].add(
+            kinetic)
+        step_move = dt * v + (0.5 * dt * dt) * md.forces / masses[:, None]
+        out["max_step_displacement"] = jnp.max(jnp.linalg.norm(step_move, axis=-1))
+        if self.shell is not None:
+            vertices = self.shell_vertices(x)
+            ref = params.reference
+            out["volume"] = mb.enclosed_volume(vertices, ref.triangles)
+            out["wall_pressure"] = so.wall_pressures(terms, self.species, vertices,
+                                                     ref.triangles, self.n_species)
+            out["area"] = mb.surface_area(vertices, ref.triangles)
+            if ref.axis_vertices is not None:
+                bottom, top = ref.axis_vertices
+                axis = vertices[top] - vertices[bottom]
+            else:
+                axis = jnp.asarray(self.shell.axis, dtype)
+            out["diameter_along"], out["diameter_across"] = so.diameters(vertices, axis)
+            energies = mb.energy_terms(vertices, ref, params.membrane, self.shell.model)
+            out["energy_elastic"] = (energies.get("lim", jnp.zeros((), dtype))
+                                     + energies.get("orthotropic", jnp.zeros((), dtype)))
+            out["energy_bending"] = energies.get("kantor", jnp.zeros((), dtype))
+            for load in params.loads:
+                out.update(load.observe(vertices))
+        return out
+
+
+def rollout(sim: Simulator, params: Params, state: State, n_chunks: int,
+            chunk_steps: int, checkpoint: bool = True) -> tuple[State, Report]:
+    """``n_chunks`` chunks of ``chunk_steps`` steps, for gradients through long runs.
+
+    Each chunk is ``jax.checkpoint``-ed (``checkpoint=True``): reverse mode keeps the
+    ``n_chunks`` chunk-start states and recomputes one chunk's steps at a time, so memory
+    grows as ``n_chunks + chunk_steps`` states instead of their product.
+
+    Returns:
+      ``(end state, reports)``: the chunks' `Report` stacked along a leading axis (the
+      samples ``[n_chunks, chunk_steps // sample_every, ...]``). Check
+      ``reports.overflow.any()`` and ``reports.finite.all()`` on the host: a rollout
+      cannot re-allocate its neighbor list (allocate it with slack, `Simulator.allocate`
+      ``extra_capacity``).
+    """
+    def chunk(s):
+        return sim.chunk_fn(params, s, chunk_steps)
+
+    if checkpoint:
+        chunk = jax.checkpoint(chunk)
+
+    def body(s, _):
+        return chunk(s)
+
+    return jax.lax.scan(body, state, None, length=n_chunks)
