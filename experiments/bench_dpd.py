@@ -41,9 +41,10 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from dpdjax.dpd import dpd_forces, water_parameters  # noqa: E402
+from dpdjax.dpd import dpd_forces, random_fluid, water_parameters  # noqa: E402
 from dpdjax.dpd import neighbors as nbmod  # noqa: E402
-from dpdjax.dpd.run import DPDSimulation, random_fluid  # noqa: E402
+from dpdjax.driver import Driver  # noqa: E402
+from dpdjax.simulate import Params, Simulator  # noqa: E402
 
 DENSITY = 3.0
 OUT = Path("out")
@@ -64,10 +65,11 @@ def equilibrated(n, dtype, seed=0, steps=200):
     params = water_parameters()
     side = (n / DENSITY) ** (1 / 3)
     box = np.full(3, side)
-    sim = DPDSimulation(params, box, dt=0.01, chunk_steps=steps)
+    driver = Driver(Simulator(params, box), chunk_steps=steps)
+    run_params = Params(dpd=params, dt=jnp.asarray(0.01, dtype))
     x, v = random_fluid(jax.random.key(seed), n, box, params, dtype=dtype)
-    state, nbrs = sim.init(x, v, seed=seed)
-    state, nbrs, _ = sim.run(state, nbrs, steps)
+    state = driver.init(run_params, x, v, seed=seed)
+    state, _ = driver.run(run_params, state, steps)
     return params, box, state
 
 
@@ -76,33 +78,36 @@ def measure(warm, dt, steps, repeats, settings=nbmod.NeighborSettings(), noise="
     params, box, state = warm
     n = state.positions.shape[0]
     dtype = state.positions.dtype
-    sim = DPDSimulation(params, box, dt=dt, chunk_steps=steps, neighbor_settings=settings,
-                        noise=noise)
-    nbrs = sim.allocate(state.positions)
-    s, nb, _ = sim.run(state, nbrs, steps)          # compile + warm
+    driver = Driver(Simulator(params, box, neighbor_settings=settings, noise=noise),
+                    chunk_steps=steps)
+    run_params = Params(dpd=params, dt=jnp.asarray(dt, dtype))
+    state = dataclasses.replace(state, pairs=driver.allocate(state.positions))
+    pairs = state.pairs
+    s, _ = driver.run(run_params, state, steps)          # compile + warm
     jax.block_until_ready(s.positions)
-    rebuilds0, realloc0 = sim.stats.rebuilds, sim.stats.reallocations
-    t_run = _median_time(lambda: sim.run(state, nbrs, steps)[0].positions, repeats)
-    rebuilds = (sim.stats.rebuilds - rebuilds0) / repeats
+    stats = driver.stats
+    rebuilds0, realloc0 = stats.rebuilds, stats.reallocations
+    t_run = _median_time(lambda: driver.run(run_params, state, steps)[0].positions, repeats)
+    rebuilds = (stats.rebuilds - rebuilds0) / repeats
     pp = params.astype(dtype)
     force = jax.jit(lambda x, v, idx: dpd_forces(x, v, None, idx, pp, box, 1, 3,
                                                  jnp.asarray(dt, dtype), noise))
-    jax.block_until_ready(force(state.positions, state.velocities, nbrs.idx))
-    t_force = _median_time(lambda: force(state.positions, state.velocities, nbrs.idx),
+    jax.block_until_ready(force(state.positions, state.velocities, pairs.idx))
+    t_force = _median_time(lambda: force(state.positions, state.velocities, pairs.idx),
                            max(repeats, 5))
     update = jax.jit(nbmod.update)
     moved = jnp.mod(state.positions + settings.skin, jnp.asarray(box, dtype))  # rebuilds
-    jax.block_until_ready(update(nbrs, moved).idx)
-    t_rebuild = _median_time(lambda: update(nbrs, moved).idx, 3)
+    jax.block_until_ready(update(pairs, moved).idx)
+    t_rebuild = _median_time(lambda: update(pairs, moved).idx, 3)
     return {
         "n": n, "dtype": jnp.dtype(dtype).name, "dt": dt, "steps": steps,
         "builder": settings.builder, "skin": settings.skin, "noise": noise,
         "seconds": t_run, "particle_steps_per_s": n * steps / t_run,
-        "rebuilds": rebuilds, "reallocations": sim.stats.reallocations - realloc0,
+        "rebuilds": rebuilds, "reallocations": stats.reallocations - realloc0,
         "rebuild_s": t_rebuild, "force_s": t_force,
         "neighbor_fraction": rebuilds * t_rebuild / t_run,
         "force_fraction": steps * t_force / t_run,
-        "list_slots": int(nbrs.idx.shape[1]), "cell_capacity": nbrs.cell_list_capacity,
+        "list_slots": int(pairs.idx.shape[1]), "cell_capacity": pairs.cell_list_capacity,
     }
 
 
@@ -257,7 +262,7 @@ def emb_box(repeats, chunk=100):
     step in float32 and float64 (gas count fixed at the calibrated 481; the fluid is
     relaxed as in a real run)."""
     from dpdjax.config import load_config
-    from dpdjax.runner import CoupledRun
+    from dpdjax.runner import Job
     from dpdjax.system import build_system
 
     print("\nTable S3 EMB coupled box (configs/emb.toml), dt = 1e-4")
@@ -269,24 +274,26 @@ def emb_box(repeats, chunk=100):
         config = load_config("configs/emb.toml").replace_run(dtype=dtype,
                                                              chunk_steps=chunk)
         system, x, v = build_system(config, gas_count=481)
-        run = CoupledRun(system)
-        state, nbrs = run.start(x, v)
-        state, nbrs, _ = run.sim.run(state, nbrs, chunk)     # compile
-        r0 = run.sim.stats.rebuilds
-        t = _median_time(lambda: run.sim.run(state, nbrs, chunk)[0].positions, repeats)
-        rebuilds = (run.sim.stats.rebuilds - r0) / repeats / chunk
+        job = Job(system)
+        state = job.start(x, v)
+        state, _ = job.driver.run(job.params, state, chunk)     # compile
+        r0 = job.driver.stats.rebuilds
+        t = _median_time(lambda: job.driver.run(job.params, state, chunk)[0].positions,
+                         repeats)
+        rebuilds = (job.driver.stats.rebuilds - r0) / repeats / chunk
         # one rebuild of the coupled list: its share of a step is the most that any
         # gas-specific rebuild scheme (per-species skin, separate gas list) could save
         update = jax.jit(nbmod.update)
-        moved = jnp.mod(state.positions + run.sim.settings.skin,
-                        jnp.asarray(run.sim.box, state.positions.dtype))
-        jax.block_until_ready(update(nbrs, moved).idx)
-        t_rebuild = _median_time(lambda: update(nbrs, moved).idx, max(repeats, 5))
+        moved = jnp.mod(state.positions + job.sim.settings.skin,
+                        jnp.asarray(job.sim.box, state.positions.dtype))
+        pairs = state.pairs
+        jax.block_until_ready(update(pairs, moved).idx)
+        t_rebuild = _median_time(lambda: update(pairs, moved).idx, max(repeats, 5))
         n = system.n_beads
         row = {"dtype": dtype, "beads": n, "steps_per_s": chunk / t,
                "particle_steps_per_s": n * chunk / t, "rebuilds_per_step": rebuilds,
                "rebuild_s": t_rebuild, "rebuild_share": rebuilds * t_rebuild * chunk / t,
-               "slots": int(nbrs.idx.shape[1])}
+               "slots": int(pairs.idx.shape[1])}
         rows.append(row)
         print(f"| {dtype} | {n:,} | {row['steps_per_s']:.1f} | "
               f"{row['particle_steps_per_s']:.3g} | {rebuilds:.3f} | "

@@ -28,8 +28,9 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from dpdjax import observables  # noqa: E402
-from dpdjax.dpd import water_parameters  # noqa: E402
-from dpdjax.dpd.run import DPDSimulation, random_fluid  # noqa: E402
+from dpdjax.dpd import random_fluid, water_parameters  # noqa: E402
+from dpdjax.driver import Driver  # noqa: E402
+from dpdjax.simulate import Params, Simulator  # noqa: E402
 
 SIDE = 6.0
 # Groot & Warren (1997) fit of the DPD equation of state for rho > 2.
@@ -41,19 +42,22 @@ OUT = Path("out")
 
 
 def run(params, density, dt, time_units, seed=0, sample_dt=0.1):
-    """Equilibrate and sample a water box; returns the fluid samples and the sampling dt."""
+    """Equilibrate and sample a water box: the fluid samples, the sampling dt and the
+    driver's stats."""
     box = np.full(3, SIDE)
     n = int(round(density * SIDE**3))
     every = max(1, int(round(sample_dt / dt)))
     chunk = every * max(1, 500 // every)
-    sim = DPDSimulation(params, box, dt=dt, chunk_steps=chunk, sample_fn="fluid",
-                        sample_every=every)
+    driver = Driver(Simulator(params, box, sample="fluid", sample_every=every),
+                    chunk_steps=chunk)
     x, v = random_fluid(jax.random.key(seed), n, box, params)
-    state, nbrs = sim.init(x, v, seed=seed + 1)
-    state, nbrs, _ = sim.run(state, nbrs, chunk * int(np.ceil(EQUILIBRATION_TIME / dt / chunk)))
+    run_params = Params(dpd=params, dt=jnp.asarray(dt, x.dtype))
+    state = driver.init(run_params, x, v, seed=seed + 1)
+    state, _ = driver.run(run_params, state,
+                          chunk * int(np.ceil(EQUILIBRATION_TIME / dt / chunk)))
     steps = chunk * max(1, int(round(time_units / dt / chunk)))
-    state, nbrs, samples = sim.run(state, nbrs, steps)
-    return samples, every * dt, sim.stats
+    state, samples = driver.run(run_params, state, steps)
+    return samples, every * dt, driver.stats
 
 
 def pressure_series(samples):

@@ -1,7 +1,7 @@
 """Issue 6: EMB compression and GV stretching run dynamically in DPD water (S3.2, S3.3).
 
 The quasi-static experiments (``emb_mechanics.py``, ``gv_mechanics.py``) load a bare
-shell. Here the same loads act through the coupled simulator (`dpdjax.runner.CoupledRun`:
+shell. Here the same loads act through the coupled simulator (`dpdjax.runner.Job`:
 shell + gas inside + DPD water outside, modified velocity-Verlet S81-S84), and the
 time-averaged response is compared with the quasi-static solver on the same mesh and
 with the analytic line.
@@ -43,7 +43,7 @@ and V are measured together, so the EMB pairs stay consistent, and each level's
 temperatures are in the JSON.
 
 The EMB stages are chained by the restart path a user has (`dpdjax.io.write_checkpoint`
-then `CoupledRun.restore` under the next stage's config): one ``[[load]]`` per stage,
+then `Job.restore` under the next stage's config): one ``[[load]]`` per stage,
 the step count (and so the schedule time) continuing; each stage compiles anew.
 
 Usage::
@@ -78,7 +78,8 @@ from dpdjax import shell_observables as so  # noqa: E402
 from dpdjax.config import load_config, parse_config  # noqa: E402
 from dpdjax.io.jsonable import jsonable  # noqa: E402
 from dpdjax.membrane import MembraneParams  # noqa: E402
-from dpdjax.runner import CoupledRun  # noqa: E402
+from dpdjax.runner import Job  # noqa: E402
+from dpdjax.simulate import cast_params  # noqa: E402
 from dpdjax.system import build_system  # noqa: E402
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
@@ -145,7 +146,7 @@ class StageRecord:
 
 
 class _Recorder:
-    """The writer interface of `CoupledRun.advance`, keeping everything in memory."""
+    """The writer interface of `Job.advance`, keeping everything in memory."""
 
     def __init__(self, frame_fn=None):
         self.series: dict[str, list] = {}
@@ -161,9 +162,9 @@ class _Recorder:
     def append_leaks(self, step, counts):
         pass
 
-    def write_frame(self, run, state):
+    def write_frame(self, job, state):
         if self.frame_fn is not None:
-            self.frames.append((int(state.step), self.frame_fn(run, state)))
+            self.frames.append((int(state.step), self.frame_fn(job, state)))
 
 
 def run_stages(base, stages, work: pathlib.Path, frame_fn=None, log=print):
@@ -174,7 +175,7 @@ def run_stages(base, stages, work: pathlib.Path, frame_fn=None, log=print):
       stages: ``(label, load_toml, steps, skip)`` tuples; the stage's averaging window
         is its last ``steps - skip`` steps.
       work: folder for the checkpoint that carries the state from stage to stage.
-      frame_fn: ``(run, state) -> dict`` called every chunk (None: no frames).
+      frame_fn: ``(job, state) -> dict`` called every chunk (None: no frames).
 
     Returns:
       ``(system, [StageRecord])``.
@@ -189,23 +190,23 @@ def run_stages(base, stages, work: pathlib.Path, frame_fn=None, log=print):
             frame_every=chunk if frame_fn else chunk * (_NEVER // chunk))
         if system is None:
             system, x, v = build_system(config)
-            run = CoupledRun(system)
-            state, nbrs = run.start(x, v)
-            leaks = run.leak_count(state)
+            job = Job(system)
+            state = job.start(x, v)
+            leaks = job.leak_count(state)
             log(f"  built {system.counts()}; leaks at start: gas outside "
                 f"{leaks['gas_outside']}, water inside {leaks['water_inside']}")
         else:
-            run = CoupledRun(dataclasses.replace(system, config=config))
-            state, nbrs = run.restore(io.read_checkpoint(ckpt))
+            job = Job(dataclasses.replace(system, config=config))
+            state = job.restore(io.read_checkpoint(ckpt))
         start = int(state.step)
         recorder = _Recorder(frame_fn)
         t0 = time.perf_counter()
-        result = run.advance(state, nbrs, steps, writer=recorder)
+        result = job.advance(state, steps, writer=recorder)
         wall = time.perf_counter() - t0
         if result.reason != "done":
             raise RuntimeError(f"stage {label}: {result.reason}: {result.message}")
-        io.write_checkpoint(ckpt, run, result.state, result.nbrs)
-        leaks = {k: v for k, v in run.leak_count(result.state).items() if k != "leaked"}
+        io.write_checkpoint(ckpt, job, result.state)
+        leaks = {k: v for k, v in job.leak_count(result.state).items() if k != "leaked"}
         series = {k: np.concatenate(v) for k, v in recorder.series.items()}
         records.append(StageRecord(label, start, steps, (start + skip, start + steps),
                                    series, recorder.frames, leaks, wall,
@@ -293,14 +294,14 @@ def emb_compression(case: str, work: pathlib.Path, log=print) -> dict:
         previous = level
     membrane_pressure = {}
 
-    def frame_fn(run, state):
+    def frame_fn(job, state):
         """The load the membrane itself carries: -sum F_mem . n / A (inward normals)."""
         if "fn" not in membrane_pressure:
-            shell = run.system.shell
+            shell = job.system.shell
             triangles = jnp.asarray(shell.reference.triangles)
 
             def pressure(positions):
-                vertices = run.shell_vertices(positions)
+                vertices = job.sim.shell_vertices(positions)
                 force = -jax.grad(shell.energy)(vertices)
                 area_vectors = so.vertex_area_vectors(vertices, triangles)
                 norm = jnp.linalg.norm(area_vectors, axis=-1)
@@ -413,6 +414,9 @@ class ScheduledTweezers(protocols.Tweezers):
     a linear one, and a step would ring (period ~0.03 tau, decay ~0.1-0.3 tau, measured)
     and dissipate half the work of the force as heat (k_BT 1.0 -> 1.4 in the quick box).
     The constant ``force`` of the parent is the largest level (unused by `forces`).
+
+    A pytree like its parent: the force ``levels`` are leaves (of the run's
+    `dpdjax.simulate.Params`), the vertex groups and the ramps' steps static.
     """
 
     levels: tuple = (0.0,)
@@ -427,11 +431,16 @@ class ScheduledTweezers(protocols.Tweezers):
         return total
 
     def forces(self, vertices, step):
-        axis = jnp.asarray(self.axis / np.linalg.norm(self.axis), vertices.dtype)
-        total = self.force_at(step, vertices.dtype) * axis
+        axis = jnp.asarray(self.axis, vertices.dtype)
+        total = self.force_at(step, vertices.dtype) * (axis / jnp.linalg.norm(axis))
         out = jnp.zeros_like(vertices)
         out = out.at[jnp.asarray(self.top)].add(total / len(self.top))
         return out.at[jnp.asarray(self.bottom)].add(-total / len(self.bottom))
+
+
+jax.tree_util.register_dataclass(ScheduledTweezers,
+                                 data_fields=["force", "axis", "levels"],
+                                 meta_fields=["bottom", "top", "ramps"])
 
 
 def cylinder_strains(reference, vertices, middle, top, bottom, tips) -> dict:
@@ -501,15 +510,15 @@ def gv_stretching(case: str, strains=GV_STRAINS, log=print) -> dict:
         steps=total, leak_every=never, checkpoint_every=never, frame_every=chunk)
     t0 = time.perf_counter()
     system, x, v = build_system(config)
-    run = CoupledRun(system)
-    (tweezers,) = run.loads
-    # CoupledRun reads `loads` when its step is first traced (the first advance), and a
-    # load's `forces(vertices, step)` may depend on the step: the staircase replaces the
-    # constant force here, before anything is compiled.
-    run.loads = [ScheduledTweezers(tweezers.bottom, tweezers.top, forces[-1], tweezers.axis,
-                                   levels=tuple(forces), ramps=tuple(ramps))]
-    state, nbrs = run.start(x, v)
-    leaks0 = {k: w for k, w in run.leak_count(state).items() if k != "leaked"}
+    job = Job(system)
+    (tweezers,) = job.params.loads
+    # the staircase replaces the config's constant force in the run's parameters, before
+    # the start (its forces at step 0) and the first chunk use them
+    scheduled = ScheduledTweezers(tweezers.bottom, tweezers.top, forces[-1], tweezers.axis,
+                                  levels=tuple(forces), ramps=tuple(ramps))
+    job.params = job.params.replace(loads=(cast_params(scheduled, job.dtype),))
+    state = job.start(x, v)
+    leaks0 = {k: w for k, w in job.leak_count(state).items() if k != "leaked"}
     log(f"  built {system.counts()}; leaks at start: {leaks0}")
     shell = system.shell
     mesh = shell.mesh
@@ -517,19 +526,20 @@ def gv_stretching(case: str, strains=GV_STRAINS, log=print) -> dict:
     middle, top, bottom, tips = groups
     X = mesh.vertices
 
-    def frame_fn(run_, state_):
-        return cylinder_strains(X, np.asarray(run_.shell_vertices(state_.positions)), *groups)
+    def frame_fn(job_, state_):
+        return cylinder_strains(X, np.asarray(job_.sim.shell_vertices(state_.positions)),
+                                *groups)
 
     recorder = _Recorder(frame_fn)
     leak_rows = []
     t1 = time.perf_counter()
     done = 0
     for k, (first, last) in enumerate(windows):    # advance window by window (leaks)
-        result = run.advance(state, nbrs, last - done, writer=recorder)
+        result = job.advance(state, last - done, writer=recorder)
         if result.reason != "done":
             raise RuntimeError(f"GV run: {result.reason}: {result.message}")
-        state, nbrs, done = result.state, result.nbrs, last
-        leak_rows.append({k: w for k, w in run.leak_count(state).items() if k != "leaked"})
+        state, done = result.state, last
+        leak_rows.append({k: w for k, w in job.leak_count(state).items() if k != "leaked"})
         log(f"  F = {forces[k]:.4g} done at step {last} ({time.perf_counter() - t1:.0f} s, "
             f"{result.steps_per_second:.1f} steps/s); T = "
             f"{recorder.series['temperature'][-1][-1]:.3f}; leaks {leak_rows[-1]}")

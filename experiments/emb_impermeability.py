@@ -4,7 +4,7 @@ The Table S3 EMB (level-4 icosphere, 2,562 vertices) in a 25^3 box of DPD water 
 S2), gas inside, 20,000 steps at dt = 1e-4 (Table S2); the leak count (gas beads
 outside, water beads inside, by winding number) every ``--leak-every`` steps.
 Before step 0 the fluid is relaxed around the fixed shell (``run.equilibrate_steps``,
-`dpdjax.runner.CoupledRun.relax_fluid`); the leak count is also taken after it.
+`dpdjax.runner.Job.relax_fluid`); the leak count is also taken after it.
 Writes ``out/emb_impermeability.json`` (leaks, temperature, volume and pressure series,
 throughput, extrapolated time for the full run). A checkpoint
 (``out/emb_impermeability.ckpt.h5``) and the partial JSON (``.partial.json``) are
@@ -33,7 +33,7 @@ jax.config.update("jax_enable_x64", True)
 
 from dpdjax import io  # noqa: E402
 from dpdjax.config import load_config  # noqa: E402
-from dpdjax.runner import CoupledRun  # noqa: E402
+from dpdjax.runner import Job  # noqa: E402
 from dpdjax.system import build_for_checkpoint, build_system  # noqa: E402
 
 FULL_STEPS = 20_000
@@ -73,13 +73,13 @@ def main(argv=None) -> int:
     system, x, v = (build_system(config) if saved is None else
                     build_for_checkpoint(config, saved))
     build_s = time.perf_counter() - t0
-    run = CoupledRun(system)
+    job = Job(system)
     series = {"step": [], "temperature": [], "temperature_water": [], "temperature_gas": [],
               "temperature_shell": [], "volume": [], "pressure_water": []}
     if args.resume:
         if _system_json(saved["config_json"]) != _system_json(config.to_json()):
             raise SystemExit(f"resume: {ckpt_path} was written for another config")
-        state, nbrs = run.restore(saved)
+        state = job.restore(saved)
         done = json.loads(partial.read_text())
         leaks, series, relax = done["leaks"], done["series"], done.get("relax")
         keep = [i for i, s_ in enumerate(series["step"]) if s_ <= int(state.step)]
@@ -88,9 +88,9 @@ def main(argv=None) -> int:
         print(f"resumed at step {int(state.step)} from {ckpt_path}", flush=True)
     else:
         t_relax = time.perf_counter()
-        state, nbrs = run.start(x, v)
-        relax = dict(getattr(run, "relax_stats", {}), wall_s=time.perf_counter() - t_relax)
-        leaks = [dict(step=0, **{k: w for k, w in run.leak_count(state).items()
+        state = job.start(x, v)
+        relax = dict(job.relax_stats, wall_s=time.perf_counter() - t_relax)
+        leaks = [dict(step=0, **{k: w for k, w in job.leak_count(state).items()
                                  if k != "leaked"})]
         print(f"built {system.counts()} in {build_s:.1f} s; relaxation {relax}; "
               f"leaks at start: {leaks[0]}", flush=True)
@@ -113,8 +113,8 @@ def main(argv=None) -> int:
             pass
 
     t1 = time.perf_counter()
-    result = run.advance(state, nbrs, args.steps - int(state.step), writer=Leaks(),
-                         checkpoint=lambda s_, n_: io.write_checkpoint(ckpt_path, run, s_, n_),
+    result = job.advance(state, args.steps - int(state.step), writer=Leaks(),
+                         checkpoint=lambda s_: io.write_checkpoint(ckpt_path, job, s_),
                          progress=lambda p: print(
                              f"step {p['step']}  {p['steps_per_second']:.2f} steps/s  "
                              f"T = {p['temperature']:.3f}  V = {p['volume']:.3f}",
@@ -128,7 +128,7 @@ def main(argv=None) -> int:
         "message": result.message, "build_s": build_s, "run_s_with_compile": total_s,
         "steps_per_second": rate, "particle_steps_per_second": rate * system.n_beads,
         "extrapolated_s": FULL_STEPS / rate if rate == rate else None,
-        "neighbor_rebuilds": getattr(run.sim.stats, "rebuilds", None),
+        "neighbor_rebuilds": job.driver.stats.rebuilds,
         "relaxation": relax, "resumed": args.resume,
         "leaks": leaks, "max_leaked": max(r["gas_outside"] + r["water_inside"] for r in leaks),
         "device": str(jax.devices()[0]),

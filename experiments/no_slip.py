@@ -19,7 +19,7 @@ Wall beads are DPD beads of their own species with the EMB's water pair paramete
 (``a_ws = 100``, ``gamma_ws`` scanned, kernel power ``k_ws`` of S80) and no interaction among
 themselves (``a_ss = gamma_ss = 0``, as in `dpdjax.config`). Their mass (1e8) makes them
 move ballistically under the modified velocity-Verlet integrator (S81-S84,
-`dpdjax.dpd.run.DPDSimulation`, no engine change); the largest drift of a wall bead's
+`dpdjax.simulate.Simulator`, no engine change); the largest drift of a wall bead's
 velocity from ``+-U`` and of its height from its plane are reported. Water (``a_ww = 25,
 gamma_ww = 4.5``, k_BT = 1, Eqs. 1-3 with S79, S80) is placed at number density 3 in the
 volume farther than 0.8 r_c from the wall planes, as `dpdjax.system` places it around a
@@ -88,8 +88,9 @@ from dpdjax import mesh as meshlib  # noqa: E402
 from dpdjax.config import (DEFAULT_CONSERVATIVE, DEFAULT_DISSIPATIVE,  # noqa: E402
                            DEFAULT_KERNEL_POWER)
 from dpdjax.dpd import make_parameters  # noqa: E402
-from dpdjax.dpd.run import DPDSimulation  # noqa: E402
+from dpdjax.driver import Driver  # noqa: E402
 from dpdjax.observables import block_average  # noqa: E402
+from dpdjax.simulate import Params, Simulator  # noqa: E402
 
 # The EMB mesh whose vertex spacing the walls copy (Table S3 radius; level of configs/emb).
 EMB_RADIUS, EMB_LEVEL = 4.0, 4
@@ -218,7 +219,7 @@ def channel_coordinate(z, setup: Setup):
 
 
 def make_sample_fn(setup: Setup, n_bins: int):
-    """``(state, nbrs) -> dict``: per-bin water sums, wall forces and the checks."""
+    """``(params, state) -> dict``: per-bin water sums, wall forces and the checks."""
     n_wall, lz = setup.n_wall, float(setup.box[2])
     z_walls, u_walls = jnp.asarray(setup.z_walls), jnp.asarray(setup.u_walls)
     water = setup.water
@@ -227,15 +228,16 @@ def make_sample_fn(setup: Setup, n_bins: int):
     wall_velocity = jnp.zeros((2, 3)).at[:, 0].set(u_walls)
     bin_width = lz / n_bins
 
-    def sample(state, nbrs):
-        x, v, f = state.positions, state.velocities, state.forces
+    def sample(params, state):
+        md = state.md
+        x, v, f = md.positions, md.velocities, md.forces
         vw = v[water]
         bins = jnp.clip(jnp.floor(x[water, 2] / bin_width).astype(jnp.int32), 0, n_bins - 1)
 
         def per_bin(values):
             return jax.ops.segment_sum(values, bins, num_segments=n_bins)
 
-        channel = jnp.floor((z0 + state.displacement[water, 2] - z_walls[0]) / (lz / 2))
+        channel = jnp.floor((z0 + md.displacement[water, 2] - z_walls[0]) / (lz / 2))
         wall_v = v[: 2 * n_wall].reshape(2, n_wall, 3)
         wall_z = x[: 2 * n_wall, 2].reshape(2, n_wall)
         return {
@@ -404,7 +406,8 @@ def reset_profile(state, setup: Setup, slip: float):
         target = u[lower] + (u[upper] - u[lower]) * (zeta[m] + slip) / (width + 2 * slip)
         vx[m] += target - np.polyval(fit, zeta[m])
     v[setup.water, 0] = vx
-    return dataclasses.replace(state, velocities=jnp.asarray(v, state.velocities.dtype))
+    md = dataclasses.replace(state.md, velocities=jnp.asarray(v, state.velocities.dtype))
+    return dataclasses.replace(state, md=md)
 
 
 def run_one(gamma_ws: float, args, seed: int):
@@ -413,18 +416,19 @@ def run_one(gamma_ws: float, args, seed: int):
     every = max(1, int(round(args.sample_dt / args.dt)))
     chunk = every * max(1, 200 // every)
     n_bins = int(round(setup.box[2] / args.bin_width))
-    sim = DPDSimulation(setup.params, setup.box, setup.species, dt=args.dt,
-                        chunk_steps=chunk, sample_fn=make_sample_fn(setup, n_bins),
-                        sample_every=every)
+    sim = Simulator(setup.params, setup.box, setup.species,
+                    sample=make_sample_fn(setup, n_bins), sample_every=every)
+    driver = Driver(sim, chunk_steps=chunk)
+    params = Params(dpd=setup.params, dt=jnp.asarray(args.dt, setup.positions.dtype))
 
     def steps(time_units):
         return chunk * max(1, int(round(time_units / args.dt / chunk)))
 
     t0 = time.perf_counter()
-    state, nbrs = sim.init(jnp.asarray(setup.positions), jnp.asarray(setup.velocities),
-                           seed=seed + 1)
-    state, nbrs, thermal = sim.run(state, nbrs, steps(args.thermalize))
-    state, nbrs, pilot = sim.run(state, nbrs, steps(args.pilot))
+    state = driver.init(params, jnp.asarray(setup.positions), jnp.asarray(setup.velocities),
+                        seed=seed + 1)
+    state, thermal = driver.run(params, state, steps(args.thermalize))
+    state, pilot = driver.run(params, state, steps(args.pilot))
     fits, _ = profile_fits(setup, pilot, args.fit_margin, n_bins)
     pilot_friction = float(wall_friction(setup, fits, pilot["wall_force_x"]).mean())
     eta_ref = kinetic_theory_viscosity(k=args.kernel_power)
@@ -433,9 +437,9 @@ def run_one(gamma_ws: float, args, seed: int):
     if args.initial_slip is not None:      # a prescribed start profile instead
         slip0 = args.initial_slip
     state = reset_profile(state, setup, slip0)
-    state, nbrs, eq = sim.run(state, nbrs, steps(args.equilibrate))
+    state, eq = driver.run(params, state, steps(args.equilibrate))
     t1 = time.perf_counter()
-    state, nbrs, samples = sim.run(state, nbrs, steps(args.production))
+    state, samples = driver.run(params, state, steps(args.production))
     wall_s = time.perf_counter() - t0
     result = analyse(setup, samples, args.fit_margin, n_bins)
     crossed = max(int(s["crossed"].max()) for s in (thermal, pilot, eq, samples))
@@ -443,12 +447,13 @@ def run_one(gamma_ws: float, args, seed: int):
     result.update({
         "gamma_ws": gamma_ws, "pilot_friction": pilot_friction, "initial_slip": slip0,
         "production_time": steps(args.production) * args.dt,
-        "steps_total": sim.stats.steps, "crossed_max_all_stages": crossed,
+        "steps_total": driver.stats.steps, "crossed_max_all_stages": crossed,
         "wall_velocity_drift_max_all_stages": drift,
         "wall_s": wall_s, "before_production_s": t1 - t0,
         "steps_per_s_production": steps(args.production) / (wall_s - (t1 - t0)),
         "n_water": int(len(setup.positions) - 2 * setup.n_wall),
-        "n_wall_beads": 2 * setup.n_wall, "neighbor_reallocations": sim.stats.reallocations,
+        "n_wall_beads": 2 * setup.n_wall,
+        "neighbor_reallocations": driver.stats.reallocations,
     })
     print(f"gamma_ws={gamma_ws:g}: b_profile {result['b_profile']:+.2f}+-"
           f"{result['b_profile_error']:.2f}; friction {result['friction']:.4f}+-"

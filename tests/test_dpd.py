@@ -16,25 +16,34 @@ from dpdjax.dpd import (
     dpd_forces,
     make_parameters,
     pair_terms,
+    random_fluid,
     species_index,
     validate_box,
     water_parameters,
 )
 from dpdjax.dpd.neighbors import NeighborSettings, check_capacity
 from dpdjax.dpd.noise import NOISE_KINDS, pair_noise
-from dpdjax.dpd.run import DPDSimulation, random_fluid
+from dpdjax.driver import Driver
+from dpdjax.protocols import PressureSchedule
+from dpdjax.simulate import Params, Simulator
 
 DT = 0.01
 DENSITY = 3.0
 
 
-def _water_box(side, seed=0, dtype=jnp.float64, **sim_kwargs):
+def _water(box, chunk_steps=100, **sim_kwargs):
+    """A `Driver` of one-species water in ``box`` and its `Params` (dt = DT)."""
     params = water_parameters()
+    return Driver(Simulator(params, box, **sim_kwargs), chunk_steps), Params(dpd=params, dt=DT)
+
+
+def _water_box(side, seed=0, dtype=jnp.float64, chunk_steps=100, **sim_kwargs):
+    """`_water` in a cube of ``side`` and a random fluid of density 3 in it."""
     box = np.full(3, side)
     n = int(round(DENSITY * side**3))
-    sim = DPDSimulation(params, box, dt=DT, **sim_kwargs)
-    x, v = random_fluid(jax.random.key(seed), n, box, params, dtype=dtype)
-    return sim, x, v
+    driver, p = _water(box, chunk_steps, **sim_kwargs)
+    x, v = random_fluid(jax.random.key(seed), n, box, p.dpd, dtype=dtype)
+    return driver, p, x, v
 
 
 def _all_pairs(n):
@@ -59,7 +68,7 @@ def _all_pairs(n):
         (lambda: make_parameters({"w": -1.0}), "mass"),
         (lambda: make_parameters({"w": 1.0}, 25.0, 4.5, kT=0.0), "kT"),
         (lambda: validate_box([10.0, 10.0, 1.5], 1.0), "box"),
-        (lambda: DPDSimulation(water_parameters(), 1.9), "box"),
+        (lambda: Simulator(water_parameters(), 1.9), "box"),
         (lambda: make_parameters({"w": 1.0, "g": 1.0}, {("w", "w"): 25.0}), "conservative"),
     ],
 )
@@ -150,7 +159,7 @@ def test_noise_kind_is_checked():
     with pytest.raises(ValueError, match="^noise: 'normal'; allowed"):
         pair_noise("normal", 0, 0, jnp.arange(2), jnp.arange(2), jnp.float64)
     with pytest.raises(ValueError, match="^noise: 'normal'; allowed"):
-        DPDSimulation(water_parameters(), 5.0, noise="normal")
+        Simulator(water_parameters(), 5.0, noise="normal")
 
 
 # ---------------------------------------------------------------- forces
@@ -209,16 +218,16 @@ def test_per_pair_kernel_power_uses_each_pairs_k():
 
 
 def test_neighbor_list_forces_equal_all_pairs_and_do_not_depend_on_slot_order():
-    sim, x, v = _water_box(4.0, seed=2)
-    state, nbrs = sim.init(x, v, seed=3)
+    driver, p, x, v = _water_box(4.0, seed=2)
+    state = driver.init(p, x, v, seed=3)
     n = x.shape[0]
-    args = (None, sim.params, jnp.asarray(sim.box), 3, 17, DT)
-    f_list = dpd_forces(state.positions, v, args[0], nbrs.idx, *args[1:])
+    args = (None, p.dpd, jnp.asarray(driver.sim.box), 3, 17, DT)
+    f_list = dpd_forces(state.positions, v, args[0], state.pairs.idx, *args[1:])
     f_all = dpd_forces(state.positions, v, args[0], _all_pairs(n), *args[1:])
     # Same pairs summed in a different order: round-off of ~40 terms of size ~50.
     np.testing.assert_allclose(f_list, f_all, rtol=0, atol=1e-11)
     # Shuffled slots, extra padding, and (j, i) instead of (i, j): the same forces.
-    idx = np.asarray(nbrs.idx)
+    idx = np.asarray(state.pairs.idx)
     perm = np.random.default_rng(0).permutation(idx.shape[1])
     shuffled = np.concatenate([idx[::-1, perm], np.full((2, 100), n)], axis=1)
     f_shuffled = dpd_forces(state.positions, v, args[0], jnp.asarray(shuffled), *args[1:])
@@ -245,12 +254,12 @@ def test_masked_slots_give_finite_gradients():
 
 
 def test_float32_positions_give_a_float32_step():
-    sim, x, v = _water_box(4.0, seed=4, dtype=jnp.float32, chunk_steps=20)
-    state, nbrs = sim.init(x, v)
-    state, nbrs, _ = sim.run(state, nbrs, 20)
-    assert state.positions.dtype == jnp.float32 and state.forces.dtype == jnp.float32
-    terms = pair_terms(state.positions, state.velocities, None, nbrs.idx, sim.params,
-                       sim.box, 0, 0, DT)
+    driver, p, x, v = _water_box(4.0, seed=4, dtype=jnp.float32, chunk_steps=20)
+    state = driver.init(p, x, v)
+    state, _ = driver.run(p, state, 20)
+    assert state.positions.dtype == jnp.float32 and state.md.forces.dtype == jnp.float32
+    terms = pair_terms(state.positions, state.velocities, None, state.pairs.idx, p.dpd,
+                       driver.sim.box, 0, 0, DT)
     assert terms.conservative.dtype == jnp.float32 and terms.random.dtype == jnp.float32
 
 
@@ -258,11 +267,11 @@ def test_float32_positions_give_a_float32_step():
 
 
 def test_momentum_is_conserved_over_1000_steps():
-    sim, x, v = _water_box(5.0, seed=5, chunk_steps=500)
-    state, nbrs = sim.init(x, v, seed=6)
+    driver, p, x, v = _water_box(5.0, seed=5, chunk_steps=500)
+    state = driver.init(p, x, v, seed=6)
     masses = jnp.ones(x.shape[0])
     p0 = observables.total_momentum(state.velocities, masses)
-    state, nbrs, _ = sim.run(state, nbrs, 1000)
+    state, _ = driver.run(p, state, 1000)
     p1 = observables.total_momentum(state.velocities, masses)
     # Relative to the momentum scale sum_k m_k |v_k|: every pair force is applied as +F
     # and -F, so only float64 summation round-off (~1e-16 per operation) remains.
@@ -273,20 +282,20 @@ def test_momentum_is_conserved_over_1000_steps():
 
 def _assert_states_equal(a, b):
     for name in ("positions", "velocities", "forces", "displacement", "step"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(a.md, name), getattr(b.md, name), err_msg=name)
 
 
 def test_replay_is_bit_identical_after_forced_reallocation():
     n_half = 150
-    sim, x, v = _water_box(5.0, seed=7, chunk_steps=50)
-    s0, nb0 = sim.init(x, v, seed=8)
+    driver, p, x, v = _water_box(5.0, seed=7, chunk_steps=50)
+    s0 = driver.init(p, x, v, seed=8)
     # 2N steps in one go
-    ref, _, _ = sim.run(s0, nb0, 2 * n_half)
+    ref, _ = driver.run(p, s0, 2 * n_half)
     # N steps, a forced re-allocation with a different capacity, N steps
-    s, nb, _ = sim.run(s0, nb0, n_half)
-    nb = sim.reallocate(nb, extra_capacity=3)
-    assert nb.idx.shape != nb0.idx.shape
-    s, nb, _ = sim.run(s, nb, n_half)
+    s, _ = driver.run(p, s0, n_half)
+    s = driver.reallocate(s, extra_capacity=3)
+    assert s.pairs.idx.shape != s0.pairs.idx.shape
+    s, _ = driver.run(p, s, n_half)
     _assert_states_equal(ref, s)
 
 
@@ -295,16 +304,16 @@ def test_overflow_is_replayed_without_dropping_a_pair():
     # A list allocated with no slack (both capacity multipliers 1) at an equilibrated state:
     # the first rebuild that finds a fuller cell or more pairs overflows; the driver must
     # re-allocate, replay the chunk, and end bit-identical to a run that never overflowed.
-    sim, x, v = _water_box(5.0, seed=9, chunk_steps=50)
-    tight = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=50,
-                          neighbor_settings=NeighborSettings(capacity_multiplier=1.0,
-                                                             pair_capacity_multiplier=1.0))
-    state, nbrs = sim.init(x, v, seed=10)
-    state, _, _ = sim.run(state, nbrs, 100)
-    loose_nbrs, tight_nbrs = sim.allocate(state.positions), tight.allocate(state.positions)
-    assert tight_nbrs.idx.shape[1] < loose_nbrs.idx.shape[1]
-    ref, _, _ = sim.run(state, loose_nbrs, 200)
-    out, _, _ = tight.run(state, tight_nbrs, 200)
+    driver, p, x, v = _water_box(5.0, seed=9, chunk_steps=50)
+    tight, _ = _water(driver.sim.box, chunk_steps=50,
+                      neighbor_settings=NeighborSettings(capacity_multiplier=1.0,
+                                                         pair_capacity_multiplier=1.0))
+    state = driver.init(p, x, v, seed=10)
+    state, _ = driver.run(p, state, 100)
+    loose_pairs, tight_pairs = driver.allocate(state.positions), tight.allocate(state.positions)
+    assert tight_pairs.idx.shape[1] < loose_pairs.idx.shape[1]
+    ref, _ = driver.run(p, dataclasses.replace(state, pairs=loose_pairs), 200)
+    out, _ = tight.run(p, dataclasses.replace(state, pairs=tight_pairs), 200)
     assert tight.stats.reallocations >= 1
     _assert_states_equal(ref, out)
 
@@ -313,68 +322,71 @@ def _with_a(params, a):
     return dataclasses.replace(params, conservative=jnp.full_like(params.conservative, a))
 
 
-def test_params_fn_switches_parameters_at_the_exact_step():
-    # params_fn (the per-step protocol hook): a step in a_ww at step 60 inside a 100-step
-    # chunk must equal 60 steps at a = 25, then 40 steps at a = 40 passed as params; bit
-    # for bit, since both evaluate the same forces in the same order. The force of step
-    # n uses params_fn(params, n), so steps 1..59 use 25 and step 60 on uses 40.
-    sim, x, v = _water_box(5.0, seed=11, chunk_steps=100)
-    hooked = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=100, params_fn=lambda p, n:
-                           _with_a(p, jnp.where(n < 60, 25.0, 40.0)))
-    state, nbrs = sim.init(x, v, seed=12)
-    ref, _, _ = hooked.run(state, nbrs, 100)
-    split = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=59)
-    s, nb, _ = split.run(state, nbrs, 59)
-    s, nb, _ = split.run(s, nb, 41, params=_with_a(sim.params, 40.0))
+def test_pressure_schedule_switches_parameters_at_the_exact_step():
+    # Params.pressure (the per-step a_ww protocol): a "step" schedule from a = 25 to 40 at
+    # step 60 inside a 100-step chunk must equal 59 steps at a = 25, then 41 steps at
+    # a = 40 passed as params; bit for bit, since both evaluate the same forces in the
+    # same order. The force of step n uses a_ww(n dt), so steps 1..59 use 25 and step 60
+    # on uses 40 (t_start = 59.5 dt: no rounding question at the switch).
+    driver, p, x, v = _water_box(5.0, seed=11, chunk_steps=100)
+    scheduled = p.replace(pressure=PressureSchedule("step", a_start=25.0, a_end=40.0,
+                                                    t_start=59.5 * DT))
+    state = driver.init(p, x, v, seed=12)
+    ref, _ = driver.run(scheduled, state, 100)
+    split, _ = _water(driver.sim.box, chunk_steps=59)
+    s, _ = split.run(p, state, 59)
+    s, _ = split.run(p.replace(dpd=_with_a(p.dpd, 40.0)), s, 41)
     _assert_states_equal(ref, s)
-    plain, _, _ = sim.run(state, nbrs, 100)
+    plain, _ = driver.run(p, state, 100)
     assert not np.array_equal(np.asarray(plain.positions), np.asarray(ref.positions))
 
 
 def test_fluid_sample_uses_the_parameters_of_the_run():
-    # run(params=...) with a = 40: the in-run sample of the last step must equal
+    # A run with a = 40 in its Params: the in-run sample of the last step must equal
     # fluid_sample evaluated afterwards with those parameters (to rounding, 1e-12), and
-    # differ from the constructor's a = 25 (the conservative pressure scales with a).
-    sim, x, v = _water_box(4.0, seed=15, chunk_steps=10, sample_fn="fluid", sample_every=10)
-    state, nbrs = sim.init(x, v, seed=16)
-    strong = _with_a(sim.params, 40.0)
-    end, nb, samples = sim.run(state, nbrs, 10, params=strong)
-    after = sim.fluid_sample(end, nb, params=strong)
-    default = sim.fluid_sample(end, nb)
+    # differ from the default a = 25 (the conservative pressure scales with a).
+    driver, p, x, v = _water_box(4.0, seed=15, chunk_steps=10, sample="fluid",
+                                 sample_every=10)
+    sim = driver.sim
+    state = driver.init(p, x, v, seed=16)
+    strong = p.replace(dpd=_with_a(p.dpd, 40.0))
+    end, samples = driver.run(strong, state, 10)
+    after = sim.fluid_sample(strong, end)
+    default = sim.fluid_sample(p, end)
     got = samples["pressure_conservative"][-1]
     assert got == pytest.approx(float(after["pressure_conservative"]), rel=1e-12)
     assert got == pytest.approx(40 / 25 * float(default["pressure_conservative"]), rel=1e-12)
 
 
 def test_largest_one_step_move_is_exact():
-    # last_max_move, carried through every step of a chunk, equals the maximum over the
-    # same steps run one by one (host differences of the unwrapped displacement), to
+    # stats.last_max_move, carried through every step of a chunk, equals the maximum over
+    # the same steps run one by one (host differences of the unwrapped displacement), to
     # rounding (1e-12 of a ~0.01 move: one subtraction of O(1) numbers).
-    sim, x, v = _water_box(4.0, seed=13, chunk_steps=20)
-    one = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=1)
-    state, nbrs = sim.init(x, v, seed=14)
-    sim.run(state, nbrs, 20)
+    driver, p, x, v = _water_box(4.0, seed=13, chunk_steps=20)
+    one, _ = _water(driver.sim.box, chunk_steps=1)
+    state = driver.init(p, x, v, seed=14)
+    driver.run(p, state, 20)
     moves = []
-    s, nb = state, nbrs
+    s = state
     for _ in range(20):
-        new, nb, _ = one.run(s, nb, 1)
-        moves.append(np.linalg.norm(np.asarray(new.displacement - s.displacement), axis=1).max())
-        assert one.last_max_move == pytest.approx(moves[-1], rel=1e-12)
+        new, _ = one.run(p, s, 1)
+        moves.append(np.linalg.norm(np.asarray(new.md.displacement - s.md.displacement),
+                                    axis=1).max())
+        assert one.stats.last_max_move == pytest.approx(moves[-1], rel=1e-12)
         s = new
-    assert sim.last_max_move == pytest.approx(max(moves), rel=1e-12)
-    assert 0.0 < sim.last_max_move < 0.2
+    assert driver.stats.last_max_move == pytest.approx(max(moves), rel=1e-12)
+    assert 0.0 < driver.stats.last_max_move < 0.2
 
 
 def test_dense_search_gives_the_same_trajectory_as_ordered_sparse():
     # The dense jax-md search compacted by dense_to_pairs must list the same pairs in the
     # same canonical order as jax-md's ordered sparse search: the runs agree bit for bit.
-    sim, x, v = _water_box(5.0, seed=13, chunk_steps=50,
-                           neighbor_settings=NeighborSettings(builder="jax-md"))
-    dense = DPDSimulation(sim.params, sim.box, dt=DT, chunk_steps=50,
-                          neighbor_settings=NeighborSettings(format="dense",
-                                                             builder="jax-md"))
-    a, _, _ = sim.run(*sim.init(x, v, seed=14), 100)
-    b, _, _ = dense.run(*dense.init(x, v, seed=14), 100)
+    driver, p, x, v = _water_box(5.0, seed=13, chunk_steps=50,
+                                 neighbor_settings=NeighborSettings(builder="jax-md"))
+    dense, _ = _water(driver.sim.box, chunk_steps=50,
+                      neighbor_settings=NeighborSettings(format="dense", builder="jax-md"))
+    a, _ = driver.run(p, driver.init(p, x, v, seed=14), 100)
+    b, _ = dense.run(p, dense.init(p, x, v, seed=14), 100)
     _assert_states_equal(a, b)
 
 
@@ -382,12 +394,12 @@ def test_dense_search_gives_the_same_trajectory_as_ordered_sparse():
 def equilibrium_run():
     """N = 648 water (a = 25, gamma = 4.5, rho = 3, k_BT = 1, dt = 0.01), sampled every 10
     steps for 200 time units after 10 time units of equilibration."""
-    sim, x, v = _water_box(6.0, seed=11, chunk_steps=1000, sample_fn="fluid",
-                           sample_every=10)
-    state, nbrs = sim.init(x, v, seed=12)
-    state, nbrs, _ = sim.run(state, nbrs, 1000)
-    state, nbrs, samples = sim.run(state, nbrs, 20_000)
-    return sim, samples
+    driver, p, x, v = _water_box(6.0, seed=11, chunk_steps=1000, sample="fluid",
+                                 sample_every=10)
+    state = driver.init(p, x, v, seed=12)
+    state, _ = driver.run(p, state, 1000)
+    state, samples = driver.run(p, state, 20_000)
+    return driver.sim, samples
 
 
 def test_temperature_at_dt_0_01(equilibrium_run):
@@ -442,16 +454,14 @@ def test_gradient_of_a_short_run_matches_finite_differences(builder):
     # (measured: -7e-4 at h = 1e-2, 7e-6 at h = 1e-3, 3e-11 at h = 1e-4 absolute in a).
     # h = 4e-6 relative keeps the step inside one smooth piece; round-off is then
     # ~1e-16 / 4e-6 ~ 3e-11 relative, so the 1e-6 tolerance is not the noise floor.
-    sim, x, v = _water_box(4.0, seed=21, chunk_steps=30,
-                           neighbor_settings=NeighborSettings(builder=builder))
-    state, nbrs = sim.init(x, v, seed=22)
-    dt = jnp.asarray(DT)
+    driver, p, x, v = _water_box(4.0, seed=21, chunk_steps=30,
+                                 neighbor_settings=NeighborSettings(builder=builder))
+    state = driver.init(p, x, v, seed=22)
 
     def kinetic(a, gamma):
-        params = dataclasses.replace(sim.params,
-                                     conservative=jnp.full_like(sim.params.conservative, a),
-                                     dissipative=jnp.full_like(sim.params.dissipative, gamma))
-        end = sim._chunk(state, nbrs, params, None, dt, n_steps=30)[0]
+        dpd = dataclasses.replace(p.dpd, conservative=jnp.full_like(p.dpd.conservative, a),
+                                  dissipative=jnp.full_like(p.dpd.dissipative, gamma))
+        end = driver.chunk(p.replace(dpd=dpd), state, 30)[0]
         return 0.5 * jnp.mean(jnp.sum(end.velocities**2, axis=-1))
 
     a0, g0 = 25.0, 4.5

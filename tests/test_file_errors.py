@@ -1,8 +1,8 @@
 """Bad input files for `dpdjax info` and `dpdjax run --restart`: one `error:` line each.
 
 The checkpoint and trajectory are written by the real `write_checkpoint` and
-`TrajectoryWriter`, fed small stand-ins for the run, state and neighbor list (only the
-attributes the writers read), so no system is built and no step is run.
+`TrajectoryWriter`, fed small stand-ins for the `dpdjax.runner.Job` and its state (only
+the attributes the writers read), so no system is built and no step is run.
 """
 
 import hashlib
@@ -43,34 +43,38 @@ def _fakes():
         shell=types.SimpleNamespace(mesh=types.SimpleNamespace(
             triangles=rng.integers(0, NV, (96, 3)).astype(np.int32),
             vertices=rng.random((NV, 3)), groups={"all": np.arange(NV), "none": np.arange(0)})))
-    run = types.SimpleNamespace(config=config, system=system, dt=1e-4,
-                                sim=types.SimpleNamespace(stats=types.SimpleNamespace(
+    job = types.SimpleNamespace(config=config, system=system, dt=1e-4,
+                                driver=types.SimpleNamespace(stats=types.SimpleNamespace(
                                     extra_capacity=7)),
-                                shell_vertices=lambda x: np.asarray(x)[:NV])
+                                sim=types.SimpleNamespace(
+                                    shell_vertices=lambda x: np.asarray(x)[:NV]))
     arrays = {k: rng.random((N, 3)) for k in ("positions", "velocities", "forces",
                                                "displacement")}
-    state = types.SimpleNamespace(step=STEP, seed=5, **arrays)
-    nbrs = types.SimpleNamespace(reference_position=rng.random((N, 3)))
-    return run, state, nbrs
+    # a `dpdjax.simulate.State`: the integrator state and the neighbor list
+    state = types.SimpleNamespace(
+        step=STEP, seed=5, md=types.SimpleNamespace(step=STEP, seed=5, **arrays),
+        pairs=types.SimpleNamespace(reference_position=rng.random((N, 3))),
+        positions=arrays["positions"], velocities=arrays["velocities"])
+    return job, state
 
 
 @pytest.fixture
 def files(tmp_path):
     """A checkpoint, a 3-frame trajectory and its XDMF, and the config, in tmp_path."""
-    run, state, nbrs = _fakes()
-    ckpt = io.write_checkpoint(tmp_path / "c.ckpt.h5", run, state, nbrs)
+    job, state = _fakes()
+    ckpt = io.write_checkpoint(tmp_path / "c.ckpt.h5", job, state)
     traj = tmp_path / "t.h5"
-    with io.TrajectoryWriter(traj, run) as writer:
+    with io.TrajectoryWriter(traj, job) as writer:
         for k in range(3):
-            writer.write_frame(run, types.SimpleNamespace(
+            writer.write_frame(job, types.SimpleNamespace(
                 step=50 * k, positions=state.positions + k, velocities=state.velocities))
         writer.append_observables({"step": np.array([25, 50]), "volume": np.array([1., 2.])})
         writer.append_leaks(50, {"gas_outside": 0, "water_inside": 1, "water_candidates": 2})
     xdmf = io.write_xdmf(traj)
     config = tmp_path / "c.toml"
     config.write_text(CONFIG)
-    return types.SimpleNamespace(ckpt=ckpt, traj=traj, xdmf=xdmf, config=config, run=run,
-                                 state=state, nbrs=nbrs, dir=tmp_path)
+    return types.SimpleNamespace(ckpt=ckpt, traj=traj, xdmf=xdmf, config=config, job=job,
+                                 state=state, dir=tmp_path)
 
 
 def _snapshot(folder):
@@ -119,11 +123,11 @@ def test_written_files_carry_checksums_and_read_back(files):
             assert "text_sha256" in f.attrs
     data = io.read_checkpoint(files.ckpt)
     for k in ("positions", "velocities", "forces", "displacement"):
-        assert np.array_equal(data[k], getattr(files.state, k)), k
-    assert np.array_equal(data["reference_position"], files.nbrs.reference_position)
+        assert np.array_equal(data[k], getattr(files.state.md, k)), k
+    assert np.array_equal(data["reference_position"], files.state.pairs.reference_position)
     assert (data["step"], data["seed"], data["extra_capacity"], data["gas_count"]) == (
         STEP, 5, 7, 10)
-    assert data["config"] == files.run.config.source
+    assert data["config"] == files.job.config.source
     assert "checksums: all datasets and attributes verified" in io.summarize(files.ckpt)
     text = io.summarize(files.traj)
     assert "3 frames" in text and "checksums: all" in text and "datasets and the attr" in text

@@ -41,11 +41,11 @@ t_end = 0.02
 
 @pytest.fixture(scope="module")
 def coupled():
-    from dpdjax.runner import CoupledRun
+    from dpdjax.runner import Job
 
     system, x, v = build_system(parse_config(CONFIG))
-    run = CoupledRun(system)
-    return run, run.start(x, v)
+    job = Job(system)
+    return job, job.start(x, v)
 
 
 def test_restart_is_bit_identical(coupled, tmp_path):
@@ -54,33 +54,33 @@ def test_restart_is_bit_identical(coupled, tmp_path):
     The pressure ramp changes a_ww at every step, so the restart must also replay the
     protocol from the step alone.
     """
-    run, (state0, nbrs0) = coupled
-    straight = run.advance(state0, nbrs0, 100)
-    first = run.advance(state0, nbrs0, 50)
-    path = io.write_checkpoint(tmp_path / "c.ckpt.h5", run, first.state, first.nbrs)
-    state, nbrs = run.restore(io.read_checkpoint(path))
-    resumed = run.advance(state, nbrs, 50)
+    job, state0 = coupled
+    straight = job.advance(state0, 100)
+    first = job.advance(state0, 50)
+    path = io.write_checkpoint(tmp_path / "c.ckpt.h5", job, first.state)
+    state = job.restore(io.read_checkpoint(path))
+    resumed = job.advance(state, 50)
     assert straight.state.positions.dtype == jnp.float64
     for field in ("positions", "velocities", "forces", "displacement"):
-        a = np.asarray(getattr(straight.state, field))
-        b = np.asarray(getattr(resumed.state, field))
+        a = np.asarray(getattr(straight.state.md, field))
+        b = np.asarray(getattr(resumed.state.md, field))
         assert np.array_equal(a, b), field
     assert int(resumed.state.step) == 100
 
 
 def test_trajectory_file_and_xdmf(coupled, tmp_path):
-    run, (state, nbrs) = coupled
+    job, state = coupled
     out = tmp_path / "t.h5"
-    with io.TrajectoryWriter(out, run) as writer:
-        writer.write_frame(run, state)
-        result = run.advance(state, nbrs, 100, writer=writer)
+    with io.TrajectoryWriter(out, job) as writer:
+        writer.write_frame(job, state)
+        result = job.advance(state, 100, writer=writer)
     assert result.reason == "done"
     data = io.read_trajectory(out)
-    n, nv = run.system.n_beads, run.system.n_vertices
+    n, nv = job.system.n_beads, job.system.n_vertices
     assert data["frames/positions"].shape == (3, n, 3)
     assert data["frames/shell_positions"].shape == (3, nv, 3)
-    assert data["mesh/triangles"].shape == (run.system.shell.mesh.n_triangles, 3)
-    assert np.array_equal(data["particles/species"], run.system.species)
+    assert data["mesh/triangles"].shape == (job.system.shell.mesh.n_triangles, 3)
+    assert np.array_equal(data["particles/species"], job.system.species)
     assert len(data["observables/volume"]) == 4          # every 25 steps
     # a_ww is set per step: the force of step 100 uses a_ww(t = 0.01) = 25 + 10 / 2
     assert data["observables/a_ww"][-1] == pytest.approx(30.0, abs=1e-9)
@@ -91,24 +91,26 @@ def test_trajectory_file_and_xdmf(coupled, tmp_path):
     assert text.count('TopologyType="Triangle"') == 3 and "t.h5:/frames/positions" in text
     assert "3 samples" not in io.summarize(out) and "frames" in io.summarize(out)
     with pytest.raises(io.OutputError, match="--force"):
-        io.TrajectoryWriter(out, run)
+        io.TrajectoryWriter(out, job)
 
 
 def test_blowup_names_beads_and_step(coupled):
-    run, (state, nbrs) = coupled
+    job, state = coupled
     velocities = state.velocities.at[500].set(jnp.array([3.0e4, 0.0, 0.0]))
-    kicked = dataclasses.replace(state, velocities=velocities)
-    result = run.advance(kicked, nbrs, 50)
+    kicked = dataclasses.replace(state, md=dataclasses.replace(state.md,
+                                                               velocities=velocities))
+    result = job.advance(kicked, 50)
     assert result.reason == "blowup"
     assert "step 1" in result.message and "500 (" in result.message
     assert int(result.state.step) == int(state.step)      # the last good state
 
 
 def test_checkpoint_refuses_bad_state(coupled, tmp_path):
-    run, (state, nbrs) = coupled
-    bad = dataclasses.replace(state, positions=state.positions.at[0, 0].set(jnp.nan))
+    job, state = coupled
+    positions = state.positions.at[0, 0].set(jnp.nan)
+    bad = dataclasses.replace(state, md=dataclasses.replace(state.md, positions=positions))
     with pytest.raises(ValueError, match="non-finite"):
-        io.write_checkpoint(tmp_path / "x.h5", run, bad, nbrs)
+        io.write_checkpoint(tmp_path / "x.h5", job, bad)
     assert not (tmp_path / "x.h5").exists()
 
 

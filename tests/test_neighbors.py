@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 from jax_md import partition
 
-from dpdjax.dpd import water_parameters
+from dpdjax.dpd import random_fluid, water_parameters
 from dpdjax.dpd import cell_list
 from dpdjax.dpd.neighbors import NeighborSettings, allocate, neighbor_list_fns
-from dpdjax.dpd.run import DPDSimulation, random_fluid
+from dpdjax.driver import Driver
+from dpdjax.simulate import Params, Simulator
 
 SKIN = 0.3
 CUTOFF = 1.0
@@ -69,10 +70,11 @@ def _assert_same_pairs(x, box, wall=None, skin=SKIN):
 def equilibrated_water():
     params = water_parameters()
     box = np.full(3, 7.0)
-    sim = DPDSimulation(params, box, dt=0.01, chunk_steps=100)
+    driver = Driver(Simulator(params, box), chunk_steps=100)
+    p = Params(dpd=params, dt=0.01)
     x, v = random_fluid(jax.random.key(0), int(3 * 7.0**3), box, params, dtype=jnp.float64)
-    state, nbrs = sim.init(x, v, seed=1)
-    state, _, _ = sim.run(state, nbrs, 200)
+    state = driver.init(p, x, v, seed=1)
+    state, _ = driver.run(p, state, 200)
     return np.asarray(state.positions), box
 
 

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from dpdjax.cli import main
-from dpdjax.dpd import water_parameters
-from dpdjax.dpd.run import ChunkBlowUp, DPDSimulation, random_fluid
+from dpdjax.dpd import random_fluid, water_parameters
+from dpdjax.driver import ChunkBlowUp, Driver
+from dpdjax.simulate import Params, Simulator
 
 WATER = """
 [system]
@@ -96,13 +97,14 @@ def test_chunk_blowup_is_raised_before_any_reallocation():
     # chunk's start step, and the list is never re-allocated for the exploded state
     params = water_parameters()
     box = np.full(3, 5.0)
-    sim = DPDSimulation(params, box, dt=0.01, chunk_steps=20, max_step_displacement=1.0)
+    driver = Driver(Simulator(params, box), chunk_steps=20, max_step_displacement=1.0)
+    p = Params(dpd=params, dt=0.01)
     x, v = random_fluid(jax.random.key(0), 375, box, params, dtype=jnp.float64)
-    state, nbrs = sim.init(x, v.at[7].set(jnp.array([1e4, 0.0, 0.0])), seed=1)
+    state = driver.init(p, x, v.at[7].set(jnp.array([1e4, 0.0, 0.0])), seed=1)
     with pytest.raises(ChunkBlowUp, match="moved") as err:
-        sim.run(state, nbrs, 40)
+        driver.run(p, state, 40)
     assert err.value.step == 0
-    assert sim.stats.reallocations == 0
+    assert driver.stats.reallocations == 0
 
 
 def test_reallocation_has_a_physical_ceiling():
@@ -110,12 +112,12 @@ def test_reallocation_has_a_physical_ceiling():
     # within r_c + skin = 1.3 at rho = 3: refused with a one-line reason
     params = water_parameters()
     box = np.full(3, 5.0)
-    sim = DPDSimulation(params, box, dt=0.01)
+    driver = Driver(Simulator(params, box))
     x, v = random_fluid(jax.random.key(0), 375, box, params, dtype=jnp.float64)
-    state, nbrs = sim.init(x, v, seed=1)
-    sim.reallocate(nbrs, 64)                 # within the ceiling
+    state = driver.init(Params(dpd=params, dt=0.01), x, v, seed=1)
+    driver.reallocate(state, 64)             # within the ceiling
     with pytest.raises(ValueError, match="neighbor list: re-allocation"):
-        sim.reallocate(nbrs, 200)
+        driver.reallocate(state, 200)
 
 
 def test_restart_runs_up_to_the_total_steps(tmp_path, capsys):

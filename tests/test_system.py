@@ -134,11 +134,11 @@ def test_open_mesh_is_refused(tmp_path):
 
 @pytest.mark.parametrize("text", [EMB, GV], ids=["emb", "gv"])
 def test_short_coupled_run(text):
-    from dpdjax.runner import CoupledRun
+    from dpdjax.runner import Job
 
     system, x, v = build_system(parse_config(text))
-    run = CoupledRun(system)
-    state, nbrs = run.start(x, v)
+    job = Job(system)
+    state = job.start(x, v)
     rows = []
 
     class Collect:
@@ -151,14 +151,14 @@ def test_short_coupled_run(text):
         def write_frame(self, *_):
             pass
 
-    result = run.advance(state, nbrs, 200, writer=Collect())
+    result = job.advance(state, 200, writer=Collect())
     assert result.reason == "done", result.message
     volume = np.concatenate([r["volume"] for r in rows if "volume" in r])
     v0 = system.shell.mesh.signed_volume()
     # The Table S3 shell is stiff (K_a ~ 1e5 k_BT/r_c^2): thermal volume fluctuations are
     # ~1e-3 relative; 1 % would mean a wrong force or a leak of pressure.
     assert np.all(np.abs(volume / v0 - 1.0) < 1e-2)
-    leaks = run.leak_count(result.state)
+    leaks = job.leak_count(result.state)
     assert leaks["gas_outside"] == 0 and leaks["water_inside"] == 0
     assert leaks["water_candidates"] <= leaks["capacity"]
     for key in ("energy_elastic", "energy_bending", "temperature", "pressure_water",
@@ -194,20 +194,20 @@ def _conservative_energy_per_fluid_bead(system, positions):
 
 @pytest.mark.slow
 def test_fluid_relaxation_reaches_the_liquid_and_keeps_the_shell():
-    from dpdjax.runner import CoupledRun
+    from dpdjax.runner import Job
 
     # The 12^3 box of configs/quick.toml, whose thinned lattice start is 3-4 % away from
     # the liquid in energy (in the 11^3 box of EMB only ~1 %: it depends on the thinning).
     system, x, v = build_system(parse_config(EMB.replace("11.0", "12.0")))
-    run = CoupledRun(system)
-    relaxed = run.relax_fluid(x, steps=400)          # the config default
+    job = Job(system)
+    relaxed = job.relax_fluid(x, steps=400)          # the config default
     shell = system.species == system.species_id("shell")
     np.testing.assert_array_equal(relaxed[shell], x[shell])   # the shell is given back
-    assert run.relax_stats["gas_outside"] == 0 and run.relax_stats["water_inside"] == 0
-    assert run.relax_stats["max_move"] < 0.2          # dt = 0.005 at unit mass: ~0.03
+    assert job.relax_stats["gas_outside"] == 0 and job.relax_stats["water_inside"] == 0
+    assert job.relax_stats["max_move"] < 0.2          # dt = 0.005 at unit mass: ~0.03
     u_lattice = _conservative_energy_per_fluid_bead(system, x)
     u_relaxed = _conservative_energy_per_fluid_bead(system, relaxed)
-    u_longer = _conservative_energy_per_fluid_bead(system, run.relax_fluid(relaxed,
+    u_longer = _conservative_energy_per_fluid_bead(system, job.relax_fluid(relaxed,
                                                                            steps=1000))
     # Measured (12^3 box, jax 0.12.1, 2026-12-16) for seeds 0, 1, 2: lattice start
     # 4.347 / 4.350 / 4.343 per bead, after 400 steps 4.216 / 4.198 / 4.205, after 1,000

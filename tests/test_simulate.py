@@ -1,0 +1,223 @@
+"""The pure core (dpdjax.simulate, dpdjax.driver): parameters as leaves, ensembles,
+devices, gradients through coupled runs (issue 13).
+
+The coupled system is the smallest the builder accepts with all three phases: a
+Table S3 shell on a level-2 icosphere of radius 2 r_c (162 vertices, crossing barrier
+above the builder's 20 k_BT), 21 gas beads inside, 751 water beads in a 7^3 box, float64,
+at the Table S2 dt = 1e-4.
+"""
+
+import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax import simulate
+from dpdjax.config import parse_config
+from dpdjax.driver import Driver, broadcast, replica, stack
+from dpdjax.runner import build
+from dpdjax.system import build_system
+
+SMALL = """
+[system]
+shell = "emb"
+box = [7.0, 7.0, 7.0]
+seed = 1
+[shell]
+radius = 2.0
+level = 2
+[run]
+steps = 1000
+dt = 1e-4
+equilibrate_steps = 0
+sample_every = 10
+dtype = "float64"
+[fluid]
+gas_calibration_steps = 0
+[[load]]
+type = "pressure"
+schedule = "ramp"
+a_start = 25.0
+a_end = 40.0
+t_start = 0.0
+t_end = 0.1
+"""
+
+
+@pytest.fixture(scope="module")
+def small():
+    jax.config.update("jax_enable_x64", True)
+    system, x, v = build_system(parse_config(SMALL))
+    sim, params = build(system, sample_every=10)
+    return system, sim, params, x, v
+
+
+def _compilations():
+    """A counter of XLA backend compilations (jax.monitoring's compile event)."""
+    count = {"n": 0}
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            count["n"] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    return count
+
+
+def _with(params, *, area_modulus=None, a_ww=None, gamma_ws=None, ramp_end=None, dt=None):
+    """``params`` with one or more leaves replaced (values, not structure: same dtype,
+    no weak types)."""
+    dpd = params.dpd
+    f = params.dt.dtype
+    w, s = dpd.index("water"), dpd.index("shell")
+    if a_ww is not None:
+        dpd = dataclasses.replace(dpd, conservative=dpd.conservative.at[w, w].set(
+            jnp.asarray(a_ww, f)))
+    if gamma_ws is not None:
+        dpd = dataclasses.replace(dpd, dissipative=dpd.dissipative.at[w, s].set(
+            jnp.asarray(gamma_ws, f)).at[s, w].set(jnp.asarray(gamma_ws, f)))
+    out = params.replace(dpd=dpd)
+    if area_modulus is not None:
+        out = out.replace(membrane=out.membrane._replace(
+            area_modulus=jnp.asarray(area_modulus, f)))
+    if ramp_end is not None:
+        out = out.replace(pressure=dataclasses.replace(out.pressure, a_end=jnp.asarray(ramp_end, f)))
+    if dt is not None:
+        out = out.replace(dt=jnp.asarray(dt, f))
+    return out
+
+
+def test_new_parameter_values_reuse_the_compiled_chunk(small):
+    """Every number is a leaf: K_a, a_ww, gamma_ws, the ramp's end and dt changed between
+    runs compile nothing new (counted by jax.monitoring's backend-compile events)."""
+    system, sim, params, x, v = small
+    driver = Driver(sim, 20)
+    state = driver.init(params, x, v, seed=1)
+    state, _ = driver.run(params, state, 20)               # compiles the chunk once
+    changed = [_with(params, area_modulus=2e5), _with(params, a_ww=30.0),
+               _with(params, gamma_ws=2.0), _with(params, ramp_end=60.0),
+               _with(params, dt=5e-5)]
+    count = _compilations()          # from here on (the eager edits above compile too)
+    for p in changed:
+        new, samples = driver.run(p, state, 20)
+        assert np.isfinite(samples["volume"]).all()
+    assert count["n"] == 0
+    # and the values are used: a different K_a gives a different trajectory
+    a, _ = driver.run(params, state, 20)
+    b, _ = driver.run(changed[0], state, 20)
+    assert not np.array_equal(a.positions, b.positions)
+
+
+def test_vmapped_replicas_equal_runs_one_by_one_bit_for_bit(small):
+    """Two replicas with their own seed and K_a, vmapped with one list capacity, equal
+    the same two runs made one at a time, bit for bit in float64 (positions, velocities,
+    the shell's volume and energy), through an overflow of the (deliberately undersized)
+    shared list and its replay."""
+    system, sim, params, x, v = small
+    chosen = [params, _with(params, area_modulus=0.5 * float(params.membrane.area_modulus))]
+    seeds = [1, 2]
+    one = Driver(sim, 50)
+    expected = []
+    for p, seed in zip(chosen, seeds):
+        state, samples = one.run(p, one.init(p, x, v, seed=seed), 200)
+        expected.append((state, samples))
+
+    ensemble = Driver(sim, 50, replicas=2)
+    batched = stack(chosen)
+    state = ensemble.init(batched, np.stack([x, x]), np.stack([v, v]), seed=np.array(seeds))
+    # the same list with 200 slots fewer than the pairs it holds (rounded up to a multiple
+    # of 128, still short): its overflow flag is set, the driver re-allocates both
+    # replicas at the measured capacity and replays the chunk
+    n = x.shape[0]
+    count = int(np.max(np.sum(np.asarray(state.pairs.idx[:, 0]) < n, axis=-1)))
+    cells = int(state.pairs.cell_list_capacity)
+    small_list = stack([sim.allocate(state.pairs.reference_position[r],
+                                     capacity=(cells, count - 200)) for r in range(2)])
+    assert bool(small_list.did_buffer_overflow.any())
+    state = dataclasses.replace(state, pairs=small_list)
+    state, samples = ensemble.run(batched, state, 200)
+    assert ensemble.stats.reallocations >= 1
+    for r in range(2):
+        got = replica(state, r)
+        want_state, want_samples = expected[r]
+        np.testing.assert_array_equal(got.positions, want_state.positions)
+        np.testing.assert_array_equal(got.velocities, want_state.velocities)
+        for key in ("volume", "energy_elastic"):
+            np.testing.assert_array_equal(samples[key][r], want_samples[key])
+        # the per-species kinetic sum is a scatter-add whose batched form XLA sums in
+        # another order: the same state, summed to within an ulp (measured 2.0e-16)
+        np.testing.assert_allclose(samples["kinetic_species"][r],
+                                   want_samples["kinetic_species"], rtol=1e-15, atol=0)
+    assert not np.array_equal(replica(state, 0).positions, replica(state, 1).positions)
+
+
+SHARDED = """
+import sys, json
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+sys.path.insert(0, {tests!r})
+from test_simulate import SMALL
+from dpdjax.config import parse_config
+from dpdjax.driver import Driver, broadcast
+from dpdjax.runner import build
+from dpdjax.system import build_system
+
+system, x, v = build_system(parse_config(SMALL))
+sim, params = build(system, sample_every=10)
+R = 4
+one = Driver(sim, 50)
+alone = [np.asarray(one.run(params, one.init(params, x, v, seed=r), 100)[0].positions)
+         for r in range(R)]
+driver = Driver(sim, 50, replicas=R, devices=jax.devices())
+batched = broadcast(params, R)
+state = driver.init(batched, np.stack([x] * R), np.stack([v] * R), seed=np.arange(R))
+state, samples = driver.run(batched, state, 100)
+np.save({path!r}, np.stack([np.stack(alone), np.asarray(state.positions)]))
+print(json.dumps({{"devices": len(jax.devices()),
+                  "shards": len(state.positions.sharding.device_set)}}))
+"""
+
+
+def test_replicas_sharded_over_four_cpu_devices_equal_single_device_runs(tmp_path):
+    """Four replicas (seeds 0-3), the replica axis sharded over 4 host devices (XLA_FLAGS
+    --xla_force_host_platform_device_count=4, in a subprocess: the flag must be set
+    before jax starts), equal the four runs made one by one on one device, bit for bit.
+
+    (Measured: the same four replicas vmapped on *one* of the four forced devices differ
+    from the one-by-one runs by 7e-13 in the first forces, i.e. XLA's CPU code for a
+    batch of four on a device split four ways sums in another order; the sharded run,
+    one replica per device, does not.)"""
+    path = tmp_path / "positions.npy"
+    script = SHARDED.format(tests=os.path.dirname(__file__), path=str(path))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert '"devices": 4, "shards": 4' in done.stdout
+    alone, sharded = np.load(path)
+    np.testing.assert_array_equal(sharded, alone)
+    assert not np.array_equal(alone[0], alone[1])          # the seeds differ
+
+
+def test_rollout_without_checkpoint_equals_with(small):
+    """``jax.checkpoint`` changes the memory of the backward pass, not the values."""
+    system, sim, params, x, v = small
+    driver = Driver(sim, 20)
+    state = driver.init(params, x, v, seed=1)
+
+    def loss(p, checkpoint):
+        _, reports = simulate.rollout(sim, p, state, 2, 20, checkpoint=checkpoint)
+        return jnp.mean(reports.samples["volume"])
+
+    grads = [jax.jit(jax.grad(lambda m, c=c: loss(params.replace(membrane=m), c)))(
+        params.membrane) for c in (True, False)]
+    for a, b in zip(*grads):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
