@@ -19,11 +19,12 @@ step and beads (`BlowUp`).
 
 Replicas (ensembles). With ``replicas=R`` every leaf of the parameters and of the state
 carries a leading replica axis (`stack`, `broadcast`), the chunk is
-``jax.vmap(chunk_fn)``, and all replicas share one neighbor-list capacity (the largest
+``jax.vmap(chunk_fn)`` (or a ``lax.map`` over the replicas on a CPU, `BATCHING`), and
+all replicas share one neighbor-list capacity (the largest
 any of them needs; an overflow in any replica re-allocates all of them, and the replay is
 exact for each). With ``devices`` (more than one), the replica axis is sharded over
-them (``jax.sharding.NamedSharding`` over a one-axis ``Mesh``): each device advances its
-own replicas, and the results equal the single-device run. Several hosts join by calling
+them (``jax.shard_map`` over a one-axis ``Mesh``, the arrays placed with a
+``NamedSharding``): each device advances its own replicas, and the results equal the single-device run. Several hosts join by calling
 ``jax.distributed.initialize()`` before building the driver and passing
 ``jax.devices()`` (all processes' devices), with R a multiple of the device count.
 """
@@ -48,6 +49,17 @@ __all__ = ["ChunkBlowUp", "BlowUp", "RunStats", "Driver", "stack", "broadcast", 
 # Steps per jit-compiled chunk: long enough that the host round trip (overflow check,
 # output) is negligible, short enough that a replay after an overflow is cheap.
 DEFAULT_CHUNK_STEPS = 100
+# The vmap axis of an ensemble's replicas, and the mesh axis of the devices they are
+# sharded over.
+REPLICA_AXIS = "replica"
+DEVICE_AXIS = "devices"
+# How the replicas of an ensemble share a device: "vmap" batches them into one
+# program (jax.vmap; the GPU's choice), "map" runs them one after another inside one
+# program (lax.map: the unbatched kernels, measured faster on CPU, where vmap's batched
+# gathers and scatters cost: water N = 3,000, 2 cores, replica-steps/s 327 unbatched,
+# 228 for one vmapped replica, 175 each for two), "auto" picks "map" on a CPU and
+# "vmap" elsewhere.
+BATCHING = ("auto", "vmap", "map")
 # Re-allocation retries before giving up (each doubles the extra capacity).
 _MAX_REALLOCATIONS_PER_CHUNK = 8
 
@@ -126,39 +138,66 @@ class Driver:
       replicas: None for one run; R for an ensemble of R runs (batched leaves).
       devices: devices to shard the replica axis over (default: the first device).
       extra_capacity: extra list capacity to start with (e.g. from a checkpoint).
+      batching: how replicas share a device (`BATCHING`).
     """
 
     def __init__(self, sim: Simulator, chunk_steps: int = DEFAULT_CHUNK_STEPS,
                  max_step_displacement: float | None = None, replicas: int | None = None,
-                 devices=None, extra_capacity: int = 0):
+                 devices=None, extra_capacity: int = 0, batching: str = "auto"):
         every = sim.sample_every if sim.sample is not None else 1
         if chunk_steps < 1 or chunk_steps % every:
             raise ValueError(f"chunk_steps: {chunk_steps}; allowed: a positive multiple of "
                              f"sample_every = {every}")
         if replicas is not None and int(replicas) < 1:
             raise ValueError(f"replicas: {replicas}; allowed: >= 1")
+        if batching not in BATCHING:
+            raise ValueError(f"batching: {batching!r}; allowed: {', '.join(BATCHING)}")
         self.sim = sim
         self.chunk_steps = int(chunk_steps)
         self.max_step_displacement = max_step_displacement
         self.replicas = None if replicas is None else int(replicas)
         self.stats = RunStats(extra_capacity=int(extra_capacity))
-        chunk = sim.chunk_fn
-        init = sim.init_fn
-        if self.replicas is not None:
-            chunk = jax.vmap(chunk, in_axes=(0, 0, None))
-            init = jax.vmap(init)
-        self._chunk = jax.jit(chunk, static_argnums=2)
-        self._init = jax.jit(init)
-        self._one_step = None
+        devices = list(devices) if devices is not None else jax.devices()[:1]
+        if batching == "auto":
+            batching = "map" if devices[0].platform == "cpu" else "vmap"
+        self.batching = batching
+        self.mesh = None
         self.sharding = None
-        devices = list(devices) if devices is not None else None
-        if devices is not None and len(devices) > 1:
+        if len(devices) > 1:
             if self.replicas is None or self.replicas % len(devices):
                 raise ValueError(f"devices: {len(devices)} devices need replicas to be a "
                                  f"multiple of {len(devices)}; got replicas = {replicas}")
-            mesh = jax.sharding.Mesh(np.asarray(devices), ("replica",))
-            self.sharding = jax.sharding.NamedSharding(mesh,
-                                                       jax.sharding.PartitionSpec("replica"))
+            self.mesh = jax.sharding.Mesh(np.asarray(devices), (DEVICE_AXIS,))
+            self.sharding = jax.sharding.NamedSharding(
+                self.mesh, jax.sharding.PartitionSpec(DEVICE_AXIS))
+        if self.replicas is None:
+            self._chunk = jax.jit(sim.chunk_fn, static_argnums=2)
+            self._init = jax.jit(sim.init_fn)
+        else:
+            self._chunk = jax.jit(self._ensemble_chunk, static_argnums=2)
+            self._init = jax.jit(jax.vmap(sim.init_fn))
+        self._one_step = None
+
+    def _ensemble_chunk(self, params: Params, state: State, n_steps: int):
+        """The chunk of every replica (traced): vmapped or mapped over the local replicas,
+        inside ``shard_map`` over the devices when there are several."""
+        sim = self.sim
+        if self.batching == "vmap":
+            def local(params, state):
+                return jax.vmap(lambda p, s: sim.chunk_fn(p, s, n_steps, REPLICA_AXIS),
+                                axis_name=REPLICA_AXIS)(params, state)
+        else:
+            def local(params, state):
+                return jax.lax.map(lambda ps: sim.chunk_fn(ps[0], ps[1], n_steps),
+                                   (params, state))
+        if self.mesh is None:
+            return local(params, state)
+        spec = jax.sharding.PartitionSpec(DEVICE_AXIS)
+        # check_vma off: the chunk's scans start from constants (the largest move so
+        # far, 0) that the replication checker would want cast to "varying" per device;
+        # every value is per replica anyway (no collective crosses the device axis)
+        return jax.shard_map(local, mesh=self.mesh, in_specs=(spec, spec),
+                             out_specs=spec, check_vma=False)(params, state)
 
     # ------------------------------------------------------------------ placement
     def place(self, tree):

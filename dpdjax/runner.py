@@ -37,7 +37,7 @@ import numpy as np
 
 from dpdjax import protocols
 from dpdjax import shell_observables as so
-from dpdjax.driver import BlowUp, ChunkBlowUp, Driver
+from dpdjax.driver import BlowUp, ChunkBlowUp, Driver, broadcast, replica
 from dpdjax.simulate import Params, Shell, Simulator, State, cast_params
 from dpdjax.system import System, engine_options, relax_around_fixed_shell
 
@@ -96,14 +96,22 @@ class Job:
     Args:
       system: the `System`.
       chunk_steps, sample_every: override the config's (tests).
+      replicas: None for one run; R for an ensemble of R runs from the same start with
+        noise seeds ``system.seed + r`` (batched by ``vmap``, `dpdjax.driver`).
+      devices: devices to shard the replicas over (default: all of them when R is a
+        multiple of their number, else the first).
+      batching: how replicas share a device (`dpdjax.driver.BATCHING`).
 
     Attributes:
       sim: the `Simulator`; params: the run's `Params` (replace leaves freely between
-        calls: nothing is recompiled); driver: the `Driver`.
+        calls: nothing is recompiled; with replicas every leaf has a leading replica
+        axis, e.g. a K_a sweep is ``params.membrane.area_modulus`` of shape ``[R]``);
+        driver: the `Driver`.
     """
 
     def __init__(self, system: System, chunk_steps: int | None = None,
-                 sample_every: int | None = None):
+                 sample_every: int | None = None, replicas: int | None = None,
+                 devices=None, batching: str = "auto"):
         cfg = system.config
         self.system = system
         self.config = cfg
@@ -113,7 +121,17 @@ class Job:
         self.sample_every = int(sample_every or cfg.run["sample_every"])
         self.box = np.asarray(system.box, float)
         self.sim, self.params = build(system, self.sample_every)
-        self.driver = Driver(self.sim, self.chunk_steps, MAX_STEP_DISPLACEMENT)
+        self.replicas = None if replicas is None else int(replicas)
+        if self.replicas is not None:
+            import jax
+
+            self.params = broadcast(self.params, self.replicas)
+            if devices is None:
+                devices = jax.devices()
+                devices = devices if self.replicas % len(devices) == 0 else devices[:1]
+        self.driver = Driver(self.sim, self.chunk_steps, MAX_STEP_DISPLACEMENT,
+                             replicas=self.replicas, devices=devices,
+                             batching=batching)
         self.nv = system.n_vertices
         self.water_id = system.species_id("water")
         self._leak_fn = None
@@ -137,10 +155,19 @@ class Job:
         x = jnp.asarray(positions, self.dtype)
         v = jnp.asarray(velocities, self.dtype)
         self._set_leak_capacity(np.asarray(positions))
-        state = self.driver.init(self.params, x, v, seed=self.config.system["seed"])
+        seed = self.config.system["seed"]
+        if self.replicas is not None:
+            x, v = (jnp.broadcast_to(a, (self.replicas,) + a.shape) for a in (x, v))
+            seed = seed + np.arange(self.replicas)
+        state = self.driver.init(self.params, x, v, seed=seed)
         log.info("neighbor list (%d pair slots) and initial forces (%.1f s)",
-                 state.pairs.idx.shape[1], time.perf_counter() - t0)
+                 state.pairs.idx.shape[-1], time.perf_counter() - t0)
         return state
+
+    def replica(self, tree, r: int):
+        """Replica ``r`` of a state, samples or params (the tree itself without
+        replicas)."""
+        return tree if self.replicas is None else replica(tree, r)
 
     def relax_fluid(self, positions, steps: int | None = None, dt: float | None = None):
         """Fluid positions relaxed from the lattice start, the shell held fixed (host).
@@ -208,6 +235,9 @@ class Job:
 
     def restore(self, checkpoint: dict) -> State:
         """The `State` exactly as saved by `dpdjax.io.write_checkpoint`."""
+        if self.replicas is not None:
+            raise ValueError("restart: an ensemble (replicas) restarts replica by replica "
+                             "(not supported yet); allowed: a restart without replicas")
         from dpdjax.integrate import MDState
 
         c = checkpoint
@@ -224,7 +254,7 @@ class Job:
     def _leaks(self, positions):
         vertices = self.sim.shell_vertices(positions)
         return so.count_leaks(positions, self.sim.species, vertices,
-                              self.params.reference.triangles,
+                              jnp.asarray(self.system.shell.mesh.triangles),
                               jnp.asarray(self.box, positions.dtype),
                               jnp.asarray(self.system.gas_index), self.water_id,
                               self.leak_capacity)
@@ -291,12 +321,14 @@ class Job:
         Args:
           state: from `start` or `restore`.
           n_steps: steps to run.
-          writer: optional `dpdjax.io.TrajectoryWriter` (observables, frames, leaks).
+          writer: optional `dpdjax.io.TrajectoryWriter` (observables, frames, leaks);
+            with replicas a sequence of one writer per replica.
           progress: called after every chunk with a dict (step, steps_per_second, eta,
             volume, temperature).
           stop: polled after every chunk; True ends the run ("interrupted").
           checkpoint: ``state -> None``, called every ``run.checkpoint_every`` steps, at
-            the end and on interruption (never with a bad state).
+            the end and on interruption (never with a bad state); with replicas it gets
+            the batched state (`replica` takes one out).
 
         Returns:
           `RunResult`; on a blow-up the state is the last good one (a chunk start).
@@ -305,7 +337,10 @@ class Job:
         if n_steps % self.chunk_steps:
             raise ValueError(f"steps: {n_steps}; allowed: a multiple of run.chunk_steps = "
                              f"{self.chunk_steps}")
-        start_step = int(state.step)
+        writers = (() if writer is None else
+                   (writer,) if self.replicas is None else tuple(writer))
+        first = self.replica(state, 0)
+        start_step = int(first.step)
         end_step = start_step + n_steps
         t0 = time.perf_counter()
         t_first = None
@@ -313,31 +348,40 @@ class Job:
         reason, message = "done", ""
         log.info("stepping: steps %d..%d, dt = %g (compiling the first chunk ...)",
                  start_step, end_step, self.dt)
-        while int(state.step) < end_step:
-            step0 = int(state.step)
+        step = start_step
+        while step < end_step:
+            step0 = step
+            bad_replica = None
             try:
                 new_state, samples = self.driver.run(self.params, state, self.chunk_steps)
-                bad = not all(np.isfinite(np.asarray(v)).all() for v in samples.values())
+                finite = [bool(np.isfinite(np.asarray(self.replica(samples, r)[k])).all())
+                          for r in range(self.replicas or 1) for k in samples]
+                bad = not all(finite)
                 why = "non-finite observables" if bad else ""
+                if bad and self.replicas is not None:
+                    bad_replica = finite.index(False) // len(samples)
             except ChunkBlowUp as err:
-                why = err.reason
+                why, bad_replica = err.reason, err.replica
             if why:
-                error = self.driver.locate_blowup(self.params, state, self.chunk_steps, why)
+                error = self.driver.locate_blowup(self.params, state, self.chunk_steps, why,
+                                                  bad_replica)
                 return RunResult(state, "blowup", str(error))
             state = new_state
             now = time.perf_counter()
+            step = step0 + self.chunk_steps
             if t_first is None:          # the first chunk includes the compilation
-                t_first, step_first = now, int(state.step)
+                t_first, step_first = now, step
                 log.info("compilation and the first chunk of %d steps: %.1f s",
                          self.chunk_steps, now - t0)
-            step = int(state.step)
-            obs = self.observables(samples, step0, now - t0)
-            if writer is not None:
-                writer.append_observables(obs)
+            observed = [self.observables(self.replica(samples, r), step0, now - t0)
+                        for r in range(self.replicas or 1)]
+            obs = observed[0]
+            for r, w in enumerate(writers):
+                w.append_observables(observed[r])
                 if step % run["leak_every"] == 0 and self.nv:
-                    writer.append_leaks(step, self.leak_count(state))
+                    w.append_leaks(step, self.leak_count(self.replica(state, r)))
                 if step % run["frame_every"] == 0:
-                    writer.write_frame(self, state)
+                    w.write_frame(self, self.replica(state, r))
             if checkpoint is not None and step % run["checkpoint_every"] == 0:
                 checkpoint(state)
             rate = (step - step_first) / (now - t_first) if now > t_first else float("nan")
@@ -350,8 +394,8 @@ class Job:
             if stop():
                 reason, message = "interrupted", f"interrupted at step {step}"
                 break
-        rate = ((int(state.step) - step_first) / (time.perf_counter() - t_first)
-                if t_first is not None and int(state.step) > step_first else float("nan"))
-        if checkpoint is not None and int(state.step) % run["checkpoint_every"]:
+        rate = ((step - step_first) / (time.perf_counter() - t_first)
+                if t_first is not None and step > step_first else float("nan"))
+        if checkpoint is not None and step % run["checkpoint_every"]:
             checkpoint(state)
         return RunResult(state, reason, message, rate)

@@ -360,9 +360,11 @@ class Simulator:
         md = integrate.init_state(positions, velocities, force_fn, pairs, seed, step)
         return State(md, pairs)
 
-    def step_fn(self, params: Params, state: State) -> State:
+    def step_fn(self, params: Params, state: State, axis_name=None) -> State:
         """One modified velocity-Verlet step S81-S84 (the list refreshed between S81 and
-        S83, half-skin rule)."""
+        S83, half-skin rule). ``axis_name``: the replica axis when called under
+        ``jax.vmap(..., axis_name=...)`` (the list is then rebuilt only on steps where a
+        replica needs it, `dpdjax.dpd.neighbors.update`)."""
         md = state.md
         dpd = self.dpd_at(params, md.step + 1)
         masses = _masses(dpd, self.species, md.positions.shape[0])
@@ -373,7 +375,7 @@ class Simulator:
         md, pairs = integrate.modified_velocity_verlet_step(
             md, state.pairs, force_fn, masses, params.dt,
             shift_fn=integrate.periodic_shift(self.box), lam=self.lam,
-            prepare_fn=lambda x, nbrs: _neighbors.update(nbrs, x))
+            prepare_fn=lambda x, nbrs: _neighbors.update(nbrs, x, axis_name))
         return State(md, pairs)
 
     def sample_fn(self, params: Params, state: State):
@@ -386,9 +388,11 @@ class Simulator:
             return self.fluid_sample(params, state)
         return self.coupled_sample(params, state)
 
-    def chunk_fn(self, params: Params, state: State, n_steps: int) -> tuple[State, Report]:
+    def chunk_fn(self, params: Params, state: State, n_steps: int,
+                 axis_name=None) -> tuple[State, Report]:
         """``n_steps`` steps under ``lax.scan`` (``n_steps`` static, a multiple of
-        ``sample_every`` when sampling); pure: ``jit``, ``vmap`` and ``grad`` apply."""
+        ``sample_every`` when sampling); pure: ``jit``, ``vmap`` and ``grad`` apply
+        (under ``vmap`` pass its ``axis_name``, see `step_fn`)."""
         every = self.sample_every if self.sample is not None else 1
         if n_steps % every:
             raise ValueError(f"n_steps: {n_steps}; allowed: a multiple of sample_every = "
@@ -396,7 +400,7 @@ class Simulator:
 
         def inner(carry, _):
             s, max_move = carry
-            new = self.step_fn(params, s)
+            new = self.step_fn(params, s, axis_name)
             # the exact move of this step (the unwrapped displacement's increment); NaN
             # propagates through max, so a non-finite step also shows here
             move = _cell_list.max_squared_norm(
@@ -490,7 +494,8 @@ class Simulator:
 
 
 def rollout(sim: Simulator, params: Params, state: State, n_chunks: int,
-            chunk_steps: int, checkpoint: bool = True) -> tuple[State, Report]:
+            chunk_steps: int, checkpoint: bool = True,
+            axis_name=None) -> tuple[State, Report]:
     """``n_chunks`` chunks of ``chunk_steps`` steps, for gradients through long runs.
 
     Each chunk is ``jax.checkpoint``-ed (``checkpoint=True``): reverse mode keeps the
@@ -502,10 +507,11 @@ def rollout(sim: Simulator, params: Params, state: State, n_chunks: int,
       samples ``[n_chunks, chunk_steps // sample_every, ...]``). Check
       ``reports.overflow.any()`` and ``reports.finite.all()`` on the host: a rollout
       cannot re-allocate its neighbor list (allocate it with slack, `Simulator.allocate`
-      ``extra_capacity``).
+      ``extra_capacity``). Under ``vmap`` (an ensemble of gradients) pass its
+      ``axis_name``.
     """
     def chunk(s):
-        return sim.chunk_fn(params, s, chunk_steps)
+        return sim.chunk_fn(params, s, chunk_steps, axis_name)
 
     if checkpoint:
         chunk = jax.checkpoint(chunk)

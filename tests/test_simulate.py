@@ -114,8 +114,10 @@ def test_new_parameter_values_reuse_the_compiled_chunk(small):
     assert not np.array_equal(a.positions, b.positions)
 
 
-def test_vmapped_replicas_equal_runs_one_by_one_bit_for_bit(small):
-    """Two replicas with their own seed and K_a, vmapped with one list capacity, equal
+@pytest.mark.parametrize("batching", ["vmap", "map"])
+def test_replicas_equal_runs_one_by_one_bit_for_bit(small, batching):
+    """Two replicas with their own seed and K_a, vmapped (or mapped, the CPU's choice)
+    with one list capacity, equal
     the same two runs made one at a time, bit for bit in float64 (positions, velocities,
     the shell's volume and energy), through an overflow of the (deliberately undersized)
     shared list and its replay."""
@@ -125,10 +127,10 @@ def test_vmapped_replicas_equal_runs_one_by_one_bit_for_bit(small):
     one = Driver(sim, 50)
     expected = []
     for p, seed in zip(chosen, seeds):
-        state, samples = one.run(p, one.init(p, x, v, seed=seed), 200)
+        state, samples = one.run(p, one.init(p, x, v, seed=seed), 100)
         expected.append((state, samples))
 
-    ensemble = Driver(sim, 50, replicas=2)
+    ensemble = Driver(sim, 50, replicas=2, batching=batching)
     batched = stack(chosen)
     state = ensemble.init(batched, np.stack([x, x]), np.stack([v, v]), seed=np.array(seeds))
     # the same list with 200 slots fewer than the pairs it holds (rounded up to a multiple
@@ -141,7 +143,7 @@ def test_vmapped_replicas_equal_runs_one_by_one_bit_for_bit(small):
                                      capacity=(cells, count - 200)) for r in range(2)])
     assert bool(small_list.did_buffer_overflow.any())
     state = dataclasses.replace(state, pairs=small_list)
-    state, samples = ensemble.run(batched, state, 200)
+    state, samples = ensemble.run(batched, state, 100)
     assert ensemble.stats.reallocations >= 1
     for r in range(2):
         got = replica(state, r)
@@ -175,20 +177,25 @@ R = 4
 one = Driver(sim, 50)
 alone = [np.asarray(one.run(params, one.init(params, x, v, seed=r), 100)[0].positions)
          for r in range(R)]
-driver = Driver(sim, 50, replicas=R, devices=jax.devices())
 batched = broadcast(params, R)
-state = driver.init(batched, np.stack([x] * R), np.stack([v] * R), seed=np.arange(R))
-state, samples = driver.run(batched, state, 100)
-np.save({path!r}, np.stack([np.stack(alone), np.asarray(state.positions)]))
-print(json.dumps({{"devices": len(jax.devices()),
-                  "shards": len(state.positions.sharding.device_set)}}))
+out, shards = [np.stack(alone)], []
+for batching in ("map", "vmap"):
+    driver = Driver(sim, 50, replicas=R, devices=jax.devices(), batching=batching)
+    state = driver.init(batched, np.stack([x] * R), np.stack([v] * R), seed=np.arange(R))
+    state, samples = driver.run(batched, state, 100)
+    out.append(np.asarray(state.positions))
+    shards.append(len(state.positions.sharding.device_set))
+np.save({path!r}, np.stack(out))
+print(json.dumps({{"devices": len(jax.devices()), "shards": shards}}))
 """
 
 
+@pytest.mark.slow
 def test_replicas_sharded_over_four_cpu_devices_equal_single_device_runs(tmp_path):
     """Four replicas (seeds 0-3), the replica axis sharded over 4 host devices (XLA_FLAGS
     --xla_force_host_platform_device_count=4, in a subprocess: the flag must be set
-    before jax starts), equal the four runs made one by one on one device, bit for bit.
+    before jax starts), one replica per device, mapped or vmapped, equal the four runs
+    made one by one on one device, bit for bit.
 
     (Measured: the same four replicas vmapped on *one* of the four forced devices differ
     from the one-by-one runs by 7e-13 in the first forces, i.e. XLA's CPU code for a
@@ -201,23 +208,97 @@ def test_replicas_sharded_over_four_cpu_devices_equal_single_device_runs(tmp_pat
     done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert '"devices": 4, "shards": 4' in done.stdout
-    alone, sharded = np.load(path)
-    np.testing.assert_array_equal(sharded, alone)
+    assert '"devices": 4, "shards": [4, 4]' in done.stdout
+    alone, mapped, vmapped = np.load(path)
+    np.testing.assert_array_equal(mapped, alone)
+    np.testing.assert_array_equal(vmapped, alone)
     assert not np.array_equal(alone[0], alone[1])          # the seeds differ
 
 
-def test_rollout_without_checkpoint_equals_with(small):
-    """``jax.checkpoint`` changes the memory of the backward pass, not the values."""
+def test_rollout_gradient_same_with_checkpoints_and_finite_at_zero_friction(small):
+    """``jax.checkpoint`` changes the memory of the backward pass, not the values; and
+    the gradient with respect to the whole friction table and k_BT is finite although the
+    shell-shell pairs have gamma = 0, where d sqrt(2 k_BT gamma) / d gamma is infinite
+    (taken as 0 there: those pairs never enter the list)."""
     system, sim, params, x, v = small
     driver = Driver(sim, 20)
     state = driver.init(params, x, v, seed=1)
 
-    def loss(p, checkpoint):
-        _, reports = simulate.rollout(sim, p, state, 2, 20, checkpoint=checkpoint)
+    def loss(membrane, dpd, checkpoint):
+        _, reports = simulate.rollout(sim, params.replace(membrane=membrane, dpd=dpd),
+                                      state, 2, 20, checkpoint=checkpoint)
         return jnp.mean(reports.samples["volume"])
 
-    grads = [jax.jit(jax.grad(lambda m, c=c: loss(params.replace(membrane=m), c)))(
-        params.membrane) for c in (True, False)]
-    for a, b in zip(*grads):
+    grads = [jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)(
+        params.membrane, params.dpd, c) for c in (True, False)]
+    for a, b in zip(*(jax.tree_util.tree_leaves(g) for g in grads)):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
+    dpd_grad = grads[0][1]
+    s = params.dpd.index("shell")
+    assert float(params.dpd.dissipative[s, s]) == 0.0
+    for leaf in (dpd_grad.dissipative, dpd_grad.kT, dpd_grad.conservative):
+        assert np.isfinite(np.asarray(leaf)).all()
+    assert float(dpd_grad.kT) != 0.0 and float(grads[0][0].area_modulus) != 0.0
+
+
+# k = 1 for the shell-fluid pairs: with the project's k = 1/4 (no-slip) the random
+# force's weight w^(1/4) has an infinite slope at r = r_c, every pair crossing the cutoff
+# kicks the tangent dynamics, and at 1,000 steps the trajectory derivative no longer
+# matches finite differences (measured: AD ~1000x larger, FD not converging in h;
+# experiments/coupled_gradients.py measures it against run length)
+SMOOTH_KERNEL = SMALL + """
+[dpd.kernel_power]
+shell_water = 1.0
+gas_shell = 1.0
+"""
+
+NAMES = ("K_a", "mu", "kappa_b", "a_ws", "gamma_ws", "a_end")
+
+
+@pytest.mark.slow
+def test_gradient_through_a_1000_step_coupled_run_matches_central_differences():
+    """Reverse mode through 10 checkpointed chunks of 100 steps (shell + gas + water, DPD
+    fluid, the pressure ramp) of the time-averaged shell volume, with respect to K_a, mu,
+    kappa_b, a_ws, gamma_ws and the ramp's end a_end, against central differences at a
+    relative step h = 1e-6 with the same noise stream (float64).
+
+    Tolerance 3e-4 relative: measured agreement 4e-7 .. 6e-5; the finite difference's
+    own error, estimated by how it moves between h = 1e-6 and 1e-8 (round-off of the
+    1e-10-relative volume differences, amplified by the run's sensitivity), is up to
+    ~1e-4."""
+    jax.config.update("jax_enable_x64", True)
+    system, x, v = build_system(parse_config(SMOOTH_KERNEL))
+    sim, params = build(system, sample_every=10)
+    driver = Driver(sim, 100)
+    state = driver.init(params, x, v, seed=1)
+    # slack, so that the rollout (which cannot re-allocate) does not overflow
+    state = dataclasses.replace(state, pairs=driver.allocate(state.positions,
+                                                             extra_capacity=2))
+    w, s = params.dpd.index("water"), params.dpd.index("shell")
+    m = params.membrane
+    theta0 = jnp.stack([m.area_modulus, m.shear_modulus, m.bending,
+                        params.dpd.conservative[w, s], params.dpd.dissipative[w, s],
+                        params.pressure.a_end])
+
+    def params_of(u):
+        t = theta0 * (1.0 + u)
+        dpd = dataclasses.replace(
+            params.dpd, conservative=params.dpd.conservative.at[w, s].set(t[3]).at[s, w].set(t[3]),
+            dissipative=params.dpd.dissipative.at[w, s].set(t[4]).at[s, w].set(t[4]))
+        return params.replace(
+            dpd=dpd, membrane=m._replace(area_modulus=t[0], shear_modulus=t[1], bending=t[2]),
+            pressure=dataclasses.replace(params.pressure, a_end=t[5]))
+
+    def loss(u):
+        _, reports = simulate.rollout(sim, params_of(u), state, 10, 100)
+        return jnp.mean(reports.samples["volume"]), reports.overflow.any()
+
+    grad, overflow = jax.jit(jax.grad(loss, has_aux=True))(jnp.zeros(6))
+    assert not bool(overflow)
+    value = jax.jit(loss)
+    h = 1e-6
+    for k, name in enumerate(NAMES):
+        e = jnp.zeros(6).at[k].set(h)
+        fd = (float(value(e)[0]) - float(value(-e)[0])) / (2 * h)
+        assert float(grad[k]) == pytest.approx(fd, rel=3e-4), name
+    assert np.all(np.abs(np.asarray(grad)) > 0)

@@ -15,6 +15,7 @@ Exit codes: 0 done, 2 bad input, 3 blow-up, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import pathlib
 import signal
 import sys
@@ -37,6 +38,11 @@ def add_run_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--restart", default=None, help="continue from this checkpoint")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--replicas", type=int, default=None, metavar="N",
+                   help="an ensemble of N runs from the same start with noise seeds "
+                        "system.seed + r, vmapped (and sharded over the devices when N is a "
+                        "multiple of their number); replica r writes OUT_r<r>.h5 and its "
+                        "own .xdmf, .ckpt.h5, .png")
     p.set_defaults(func=run_command)
     return p
 
@@ -49,9 +55,12 @@ def add_info_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def output_paths(out) -> dict:
-    """The files a run writes next to its HDF5 output ``out``."""
+def output_paths(out, replica: int | None = None) -> dict:
+    """The files a run (or replica ``replica`` of an ensemble) writes next to its HDF5
+    output ``out``."""
     out = pathlib.Path(out)
+    if replica is not None:
+        out = out.with_name(f"{out.with_suffix('').name}_r{replica}{out.suffix or '.h5'}")
     stem = out.with_suffix("")
     return {"h5": out, "xdmf": stem.with_suffix(".xdmf"),
             "checkpoint": stem.with_name(stem.name + ".ckpt.h5"),
@@ -177,7 +186,15 @@ def run_command(args) -> int:
         except ValueError as err:
             raise ValueError(f"--steps: {err}") from None
     out = pathlib.Path(args.out or config.output["path"])
-    paths = output_paths(out)
+    replicas = args.replicas
+    if replicas is not None and replicas < 1:
+        raise ValueError(f"--replicas: {replicas}; allowed: >= 1")
+    if replicas is not None and args.restart:
+        raise ValueError("--replicas: an ensemble cannot be restarted yet; allowed: "
+                         "--restart without --replicas (each replica's checkpoint restarts "
+                         "as a single run)")
+    ensemble = [output_paths(out, r) for r in range(replicas)] if replicas else None
+    paths = output_paths(out) if ensemble is None else ensemble[0]
     checkpoint_data = None
     if args.restart:
         from dpdjax.io import read_checkpoint
@@ -191,8 +208,9 @@ def run_command(args) -> int:
     # rewrites its XDMF, plot and checkpoint; anything else existing needs --force. A
     # parent that is a file or not writable is refused here too, before the build.
     continued = ("h5", "xdmf", "png", "checkpoint") if args.restart and not args.force else ()
-    for key in [k for k in paths if k != "checkpoint"] + ["checkpoint"]:
-        check_writable(paths[key], force=args.force or key in continued)
+    for each in ensemble or [paths]:
+        for key in [k for k in each if k != "checkpoint"] + ["checkpoint"]:
+            check_writable(each[key], force=args.force or key in continued)
 
     # the input is valid and the outputs writable: from here on, the build stages
     _log_stages(args.quiet)
@@ -210,7 +228,7 @@ def run_command(args) -> int:
 
     system, positions, velocities = (build_system(config) if checkpoint_data is None else
                                      build_for_checkpoint(config, checkpoint_data))
-    run = Job(system)
+    run = Job(system, replicas=replicas)
     state = (run.restore(checkpoint_data) if checkpoint_data is not None
              else run.start(positions, velocities))
     stop = {"flag": False}
@@ -232,30 +250,46 @@ def run_command(args) -> int:
             print(f"nothing to do: {args.restart} is at step {int(state.step)}, run.steps = "
                   f"{config.run['steps']} (pass --steps N for N more steps)")
             return 0
+    each = ensemble or [paths]
     previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         resume = None if checkpoint_data is None or args.force else int(state.step)
-        with io.TrajectoryWriter(paths["h5"], run, force=True, resume_step=resume) as writer:
+        with contextlib.ExitStack() as stack:
+            writers = [stack.enter_context(io.TrajectoryWriter(
+                p["h5"], run, force=True, resume_step=resume)) for p in each]
             if checkpoint_data is None:
-                writer.write_frame(run, state)
+                for r, writer in enumerate(writers):
+                    writer.write_frame(run, run.replica(state, r))
+
+            def checkpoint(s):
+                for r, p in enumerate(each):
+                    io.write_checkpoint(p["checkpoint"], run, run.replica(s, r))
+
             result = run.advance(
-                state, n_steps, writer=writer,
+                state, n_steps, writer=writers if replicas else writers[0],
                 progress=_progress_printer(args.quiet), stop=lambda: stop["flag"],
-                checkpoint=lambda s: io.write_checkpoint(paths["checkpoint"], run, s))
+                checkpoint=checkpoint)
     finally:
         signal.signal(signal.SIGINT, previous)
-    io.write_xdmf(paths["h5"], paths["xdmf"])
-    if config.output["plot"]:
-        plot_observables(paths["h5"], paths["png"])
+    for p in each:
+        io.write_xdmf(p["h5"], p["xdmf"])
+        if config.output["plot"]:
+            plot_observables(p["h5"], p["png"])
     if result.reason == "blowup":
-        kept = paths["checkpoint"] if paths["checkpoint"].exists() else "none written yet"
-        print(f"error: {result.message}; last good checkpoint: {kept}", file=sys.stderr)
+        kept = [str(p["checkpoint"]) for p in each if p["checkpoint"].exists()]
+        print(f"error: {result.message}; last good checkpoint: "
+              f"{', '.join(kept) if kept else 'none written yet'}", file=sys.stderr)
         return 3
     rate = result.steps_per_second
-    print(f"{result.reason}: step {int(result.state.step)}, {rate:.1f} steps/s "
-          f"({rate * system.n_beads:.3g} particle-steps/s, compilation excluded); wrote "
-          f"{paths['h5']}, {paths['xdmf']}, {paths['checkpoint']}"
-          + (f", {paths['png']}" if config.output["plot"] else ""))
+    runs = replicas or 1
+    wrote = (f"{paths['h5']}, {paths['xdmf']}, {paths['checkpoint']}"
+             + (f", {paths['png']}" if config.output["plot"] else ""))
+    if replicas:
+        wrote = f"{replicas} replicas: {wrote} ... ({each[-1]['h5'].name})"
+    print(f"{result.reason}: step {int(run.replica(result.state, 0).step)}, {rate:.1f} "
+          f"steps/s ({rate * runs * system.n_beads:.3g} particle-steps/s"
+          f"{f' over {runs} replicas' if replicas else ''}, compilation excluded); "
+          f"wrote {wrote}")
     return 130 if result.reason == "interrupted" else 0
 
 

@@ -389,7 +389,11 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
                                       partition.NeighborListFormat.OrderedSparse,
                                       list_cutoff, None, update)
 
-    def update_and_flag(position, neighbors):
+    def update_and_flag(position, neighbors, axis_name=None):
+        """``(list, rebuilt)``. Under ``vmap`` over replicas, pass its ``axis_name``:
+        a batched ``cond`` would run the rebuild of every replica at every step, so the
+        rebuild runs when any replica needs it and each replica keeps its new list only
+        if it needed one itself (its schedule, hence its trajectory, is its own)."""
         # half-skin rule on the minimum-image move since the reference positions
         d = (position - neighbors.reference_position).T                   # [3, N]
         d = d - jnp.asarray(box, d.dtype)[:, None] * jnp.round(
@@ -400,7 +404,18 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
             return make(pos, neighbors.cell_list_capacity, neighbors.max_occupancy,
                         neighbors.error)
 
-        return jax.lax.cond(moved, rebuild, lambda pos: neighbors, position), moved
+        def keep(pos):
+            return neighbors
+
+        if axis_name is None:
+            return jax.lax.cond(moved, rebuild, keep, position), moved
+
+        def rebuild_where_moved(pos):
+            return jax.tree_util.tree_map(lambda new, old: jnp.where(moved, new, old),
+                                          rebuild(pos), neighbors)
+
+        any_moved = jax.lax.psum(moved.astype(jnp.int32), axis_name) > 0
+        return jax.lax.cond(any_moved, rebuild_where_moved, keep, position), moved
 
     def update(position, neighbors, **kwargs):
         if kwargs:

@@ -333,13 +333,14 @@ def _pairs(neighbors, capacity: int | None):
     return canonical_order(neighbors.idx), jnp.zeros((), bool)
 
 
-def update(pair_list: PairList, positions: jax.Array) -> PairList:
+def update(pair_list: PairList, positions: jax.Array, axis_name=None) -> PairList:
     """The in-step update (rebuild if a bead moved > skin / 2, counted in ``rebuilds``);
     for jax-md's builder the pairs are re-derived (canonical order) only on steps where
-    jax-md actually rebuilt the list."""
+    jax-md actually rebuilt the list. ``axis_name``: the ``vmap`` axis of an ensemble
+    (``"cells"`` builder: a rebuild runs only when some replica needs one)."""
     neighbors = pair_list.neighbors
     if pair_list.canonical is None:
-        new, rebuilt = neighbors.update_fn.and_flag(positions, neighbors)
+        new, rebuilt = neighbors.update_fn.and_flag(positions, neighbors, axis_name)
         return PairList(new, pair_list.pair_overflow, pair_list.rebuilds + rebuilt)
     new = neighbors.update(positions)
     rebuilt = jnp.any(new.reference_position != neighbors.reference_position)
