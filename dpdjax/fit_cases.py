@@ -13,10 +13,10 @@ into a loss and its gradient (:meth:`value_and_grad`), ready for
   the curve probes K_a, a3, a4 only).
 * :class:`GasVesicleCase` (S3.3): stretch a GV along its axis (S74) and twist its ends
   by +-theta/2 (Fig. S7), measuring E_l and G as ``experiments/gv_mechanics.py`` does.
-* :class:`DynamicShellCase`: a membrane-only microbubble integrated with the modified
-  velocity-Verlet (S81-S84) plus a viscous drag for >= 1,000 steps from an inflated
-  start; the loss compares the volume history with a target history. Gradient: reverse
-  mode through the integrator, checkpointed (:func:`dpdjax.fit.checkpointed_rollout`).
+* :class:`DynamicShellCase`: a shell in DPD water (the coupled run) under a pressure
+  ramp; the loss compares its loaded volume, averaged over time and an ensemble of
+  seeds, with an independently measured target. Gradient: the fluctuation formula of
+  the time average (the trajectory derivative diverges on this system's chaos).
 """
 
 from __future__ import annotations
@@ -29,11 +29,10 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse.linalg
 
-from . import elastic, integrate, quasistatic as qs
+from . import elastic, quasistatic as qs
 from .fit import make_equilibrium_gradient
-from .membrane import (MembraneModel, MembraneParams, enclosed_volume, membrane_forces,
-                       reference_geometry)
-from .mesh import gas_vesicle, icosphere, sheet
+from .membrane import MembraneModel, MembraneParams, enclosed_volume
+from .mesh import gas_vesicle, sheet
 
 __all__ = ["SheetCase", "NonlinearSheetCase", "GasVesicleCase", "DynamicShellCase",
            "params_with", "sheet_moduli_for"]
@@ -321,81 +320,141 @@ class GasVesicleCase(_EquilibriumCase):
 
 
 class DynamicShellCase:
-    """A membrane-only microbubble ringing down from an inflated start (S81-S84 + drag).
+    """A shell in DPD water under a pressure ramp (the coupled run: S9/S33 shell, gas and
+    water beads, S79-S84, a_ww(t) of S4.4): membrane parameters from its loaded volume.
 
-    The stress-free sphere of radius ``radius`` starts inflated by ``inflation`` at rest;
-    each vertex has mass ``vertex_mass`` and feels a drag ``-drag * v`` (a viscous
-    stand-in for the fluid, deterministic so the loss is smooth). The volume is
-    recorded every ``record_every`` steps; the loss is the mean squared relative
-    deviation from a target history. The parameters enter the integrator's force
-    function as traced values, so the gradient is exact reverse mode through every step.
+    The run of the coupled config (``config``: a `dpdjax.config.Config` or a path, with a
+    ``pressure`` load) is made for every seed of an ensemble, all from one start (the
+    builder's, relaxed around the fixed shell), as replicas of one `dpdjax.driver.Driver`;
+    the observable is the shell volume averaged over the samples after ``average_from``
+    (tau), when the load is on and the shell has settled, and over the seeds. The target
+    is the same observable of the same system at the target parameters with *other*
+    seeds (``target_seeds``): an experiment measured with its own thermal noise. The loss
+    is ``(<V> / <V>_target - 1)^2``.
 
-    Memory: with ``checkpoint=True`` each block of ``record_every`` steps is a
-    ``jax.checkpoint``-ed scan, so reverse mode stores one state per block plus one
-    block's states while recomputing it (``n_steps/record_every + record_every``
-    states, ~2 sqrt(n_steps) when ``record_every ~ sqrt(n_steps)``) instead of all
-    ``n_steps`` (:func:`dpdjax.fit.checkpointed_rollout` is the same scheme for a
-    rollout without recording).
+    Gradient. The trajectory derivative (``jax.grad`` through `dpdjax.simulate.rollout`)
+    is exact for one trajectory but useless here: this system's trajectories diverge at
+    a rate of ~70 / tau (measured: at dt = 5e-4 the reverse-mode derivative of the mean
+    volume over 2,000 steps is 1e29, against an ensemble response of ~0.015 per unit of
+    K_a), while the volume takes ~0.3 tau to respond to the load. A time average over
+    a stationary state is instead differentiated by the fluctuation formula of the
+    canonical ensemble that the DPD thermostat samples, for any parameter theta of the
+    potential energy (here the membrane energy U):
+
+        d<V>/d theta = -(1 / k_BT) (<V dU/d theta> - <V> <dU/d theta>),
+
+    estimated from the same samples (``dU/d theta`` by ``jax.grad`` of the S9/S33
+    energy with respect to `MembraneParams` at each sample). It needs no backward pass
+    and its error falls as 1/sqrt(samples); it assumes the averaging window is
+    stationary (``average_from`` after the ramp and the shell's settling).
+
+    Args:
+      config: the coupled run (its ``run.steps``, ``run.dt``, loads, shell).
+      seeds, target_seeds: noise seeds of the model and of the target ensembles.
+      average_from: start of the averaging window (tau).
+      sample_every: steps between volume samples.
+      base: membrane parameters (default: the config's shell); ``values`` replace fields.
     """
 
-    def __init__(self, base: MembraneParams, *, radius=4.0, level=2, inflation=0.05,
-                 vertex_mass=1.0, drag=0.5, dt=1e-3, n_steps=1000, record_every=10,
-                 checkpoint: bool = True, target=None):
-        if n_steps % record_every:
-            raise ValueError(f"n_steps = {n_steps} must be a multiple of "
-                             f"record_every = {record_every}")
-        self.base = base
-        self.mesh = icosphere(radius, level)
-        self.ref = reference_geometry(self.mesh)
-        self.model = MembraneModel("lim", bending=True)
-        self.x0 = jnp.asarray(self.mesh.vertices * (1.0 + inflation))
-        self.masses = jnp.full((self.mesh.n_vertices,), float(vertex_mass))
-        self.drag, self.dt = float(drag), float(dt)
-        self.n_steps, self.record_every = int(n_steps), int(record_every)
-        self.checkpoint = bool(checkpoint)
-        self.target = None if target is None else jnp.asarray(target)
-        # the target is an argument, not a trace-time constant: set_target() after a
-        # first evaluation takes effect
-        self._loss_and_grad = jax.jit(jax.value_and_grad(self._loss))
-        self._history = jax.jit(self.volume_history)
+    def __init__(self, config, *, seeds: Sequence[int] = (0, 1, 2, 3),
+                 target_seeds: Sequence[int] = (100, 101, 102, 103),
+                 average_from: float = 0.5, sample_every: int = 10,
+                 base: MembraneParams | None = None):
+        from . import config as configlib
+        from .driver import Driver
+        from .runner import MAX_STEP_DISPLACEMENT, Job, build
+        from .simulate import cast_params
+        from .system import build_system
 
-    def _force_fn(self, params):
-        def force(x, v, step, aux):
-            return membrane_forces(x, self.ref, params, self.model) - self.drag * v
-        return force
+        cfg = config if isinstance(config, configlib.Config) else configlib.load_config(
+            config)
+        if cfg.system["shell"] == "none" or not any(
+                load["type"] == "pressure" for load in cfg.loads):
+            raise ValueError("case.system: needs a shell and a pressure load; allowed: a "
+                             "coupled config with [[load]] type = \"pressure\"")
+        self.config = cfg
+        self.seeds, self.target_seeds = tuple(seeds), tuple(target_seeds)
+        if len(set(self.seeds) & set(self.target_seeds)):
+            raise ValueError("case.target_seeds: shares seeds with case.seeds; allowed: "
+                             "disjoint seeds (the target is an independent measurement)")
+        self.dt = float(cfg.run["dt"])
+        self.n_steps = int(cfg.run["steps"])
+        chunk = int(cfg.run["chunk_steps"])
+        if self.n_steps % chunk or chunk % sample_every:
+            raise ValueError(f"run.steps: {self.n_steps}, run.chunk_steps: {chunk}; "
+                             "allowed: steps a multiple of chunk_steps, itself a multiple "
+                             f"of case.sample_every = {sample_every}")
+        times = self.dt * sample_every * (np.arange(self.n_steps // sample_every) + 1)
+        self.window = times >= float(average_from)
+        if self.window.sum() < 2:
+            raise ValueError(f"case.average_from: {average_from}; allowed: below the run's "
+                             f"length {self.n_steps * self.dt:g} tau by two samples")
+        self.kT = float(cfg.system["kT"])
+        system, x, v = build_system(cfg)
+        if cfg.run["equilibrate_steps"] > 0:
+            x = Job(system).relax_fluid(x)
+        self.system = system
+        self.x = jnp.asarray(x, system.dtype)
+        self.v = jnp.asarray(v, system.dtype)
+        self.sim, self.params = build(system, sample_every, sample=self._sample)
+        self.base = self.params.membrane if base is None else cast_params(base, system.dtype)
+        self._cast = lambda tree: cast_params(tree, system.dtype)
+        self._drivers = {n: Driver(self.sim, chunk, MAX_STEP_DISPLACEMENT, replicas=n)
+                         for n in {len(self.seeds), len(self.target_seeds)}}
+        self.model = system.shell.model
+        self.target = None
+        self.targets: dict = {}
 
-    def volume_history(self, values: Mapping):
-        """``[n_steps / record_every]`` enclosed volumes along the run."""
-        params = params_with(self.base, values)
-        force = self._force_fn(params)
-        state = integrate.init_state(self.x0, jnp.zeros_like(self.x0), force)
+    def _sample(self, params, state):
+        from .membrane import membrane_energy
 
-        def step(s):
-            return integrate.modified_velocity_verlet_step(s, None, force, self.masses,
-                                                           self.dt)[0]
+        vertices = self.sim.shell_vertices(state.positions)
+        ref = params.reference
 
-        def record(s, _):
-            s = jax.lax.scan(lambda c, _: (step(c), None), s, None,
-                             length=self.record_every)[0]
-            return s, enclosed_volume(s.positions, self.ref.triangles)
+        def energy(membrane):
+            return membrane_energy(vertices, ref, membrane, self.model)
 
-        n_records = self.n_steps // self.record_every
-        outer = jax.checkpoint(record) if self.checkpoint else record
-        _, volumes = jax.lax.scan(outer, state, None, length=n_records)
-        return volumes
+        return {"volume": enclosed_volume(vertices, ref.triangles),
+                "energy_derivative": jax.grad(energy)(params.membrane)}
 
-    def _loss(self, values, target):
-        volumes = self.volume_history(values)
-        return jnp.mean((volumes / target - 1.0) ** 2)
+    def measure(self, values: Mapping, seeds: Sequence[int] | None = None) -> dict:
+        """Ensemble run at ``values``: the mean volume over the window and seeds, its
+        standard error (from the per-seed means), and ``d<V>/d theta`` of every membrane
+        parameter by the fluctuation formula."""
+        from .driver import broadcast
+
+        seeds = self.seeds if seeds is None else tuple(seeds)
+        driver = self._drivers[len(seeds)]
+        membrane = self._cast(self.base._replace(**{k: float(v) for k, v in values.items()}))
+        params = broadcast(self.params.replace(membrane=membrane), len(seeds))
+        r = len(seeds)
+        state = driver.init(params, jnp.broadcast_to(self.x, (r,) + self.x.shape),
+                            jnp.broadcast_to(self.v, (r,) + self.v.shape),
+                            seed=np.asarray(seeds))
+        _, samples = driver.run(params, state, self.n_steps)
+        volume = np.asarray(samples["volume"])[:, self.window]            # [seeds, t]
+        mean = float(volume.mean())
+        per_seed = volume.mean(1)
+        out = {"volume": mean, "volume_per_seed": per_seed.tolist(),
+               "volume_error": float(per_seed.std(ddof=1) / np.sqrt(r)) if r > 1 else
+               float("nan"), "samples": int(volume.size), "derivative": {}}
+        for name, d in samples["energy_derivative"]._asdict().items():
+            d = np.asarray(d)[:, self.window]
+            out["derivative"][name] = float(-np.mean((volume - mean) * (d - d.mean()))
+                                            / self.kT)
+        return out
 
     def set_target(self, values: Mapping) -> None:
-        """Generate the target history from known parameter values."""
-        self.target = self._history({k: jnp.asarray(v) for k, v in values.items()})
+        """The target: the observable at ``values`` measured with ``target_seeds``."""
+        measured = self.measure(values, self.target_seeds)
+        self.target = measured["volume"]
+        self.targets = {"volume": measured["volume"]}
+        self.target_measurement = measured
 
     def value_and_grad(self, values: Mapping):
         if self.target is None:
-            raise ValueError("DynamicShellCase needs a target history: pass target= or "
-                             "call set_target()")
-        theta = {k: jnp.asarray(v, jnp.float64) for k, v in values.items()}
-        loss, grad = self._loss_and_grad(theta, self.target)
-        return float(loss), {k: float(v) for k, v in grad.items()}
+            raise ValueError("DynamicShellCase needs a target: call set_target()")
+        m = self.measure(values)
+        residual = m["volume"] / self.target - 1.0
+        grad = {k: 2.0 * residual / self.target * m["derivative"][k] for k in values}
+        return float(residual ** 2), grad

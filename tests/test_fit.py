@@ -2,6 +2,7 @@
 
 import functools
 import math
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -110,36 +111,51 @@ def test_sheet_fit_recovers_moduli():
         assert result.params[key] == pytest.approx(value, rel=5e-3), key
 
 
-@functools.cache
-def _dynamic_case():
-    base = MembraneParams(area_modulus=100.0, shear_modulus=50.0, bending=20.0)
-    case = fit_cases.DynamicShellCase(base, level=1, n_steps=1000, record_every=20)
-    case.set_target({"area_modulus": 100.0})
-    return case
+# A short version of configs/fit_dynamic_system.toml: 1,000 steps (0.5 tau), the ramp
+# done by 0.3 tau, averaged from 0.3 tau.
+DYNAMIC_SYSTEM = (pathlib.Path(__file__).parents[1] / "configs"
+                  / "fit_dynamic_system.toml").read_text().replace(
+    "steps = 2600", "steps = 1000")
 
 
-def test_dynamic_gradient_through_1000_steps_matches_finite_differences():
-    # Reverse mode through 1,000 checkpointed S81-S84 steps in float64; the loss is a
-    # smooth deterministic function of K_a, so Richardson FD with h = 1e-3 is accurate
-    # to ~1e-10 relative: tolerance 1e-6.
-    case = _dynamic_case()
-    loss, grad = case.value_and_grad({"area_modulus": 70.0})
-    fd = _richardson(lambda p: case.value_and_grad({"area_modulus": p})[0], 70.0, 1e-3)
-    assert grad["area_modulus"] == pytest.approx(fd, rel=1e-6)
-    # and without checkpointing the gradient is the same to round-off
-    plain = fit_cases.DynamicShellCase(case.base, level=1, n_steps=1000, record_every=20,
-                                       checkpoint=False, target=case.target)
-    assert plain.value_and_grad({"area_modulus": 70.0})[1]["area_modulus"] == pytest.approx(
-        grad["area_modulus"], rel=1e-12)
+@pytest.mark.slow
+def test_dynamic_case_sees_the_shell_stiffness_through_the_water():
+    """The coupled case's observable (loaded volume, 2 seeds x 0.2 tau) separates K_a =
+    400 from K_a = 250 by more than 4 standard errors, and its fluctuation derivative
+    d<V>/dK_a has the sign and the size of the ensemble difference quotient: within a
+    factor 3 (the estimate of a covariance from ~100 correlated samples of two short
+    runs; experiments/dynamic_fit_water.py measures it with more)."""
+    from dpdjax.config import parse_config
+
+    jax.config.update("jax_enable_x64", True)
+    case = fit_cases.DynamicShellCase(parse_config(DYNAMIC_SYSTEM), seeds=(0, 1),
+                                      target_seeds=(5,), average_from=0.3)
+    stiff = case.measure({"area_modulus": 400.0})
+    soft = case.measure({"area_modulus": 250.0})
+    error = math.hypot(stiff["volume_error"], soft["volume_error"])
+    assert stiff["volume"] - soft["volume"] > 4 * error
+    quotient = (stiff["volume"] - soft["volume"]) / 150.0
+    derivative = 0.5 * (stiff["derivative"]["area_modulus"]
+                        + soft["derivative"]["area_modulus"])
+    assert quotient / 3 < derivative < 3 * quotient
 
 
-def test_dynamic_fit_recovers_area_modulus():
-    result = fit.minimize(_dynamic_case().value_and_grad, {"area_modulus": 70.0},
-                          log_space=["area_modulus"], progress=None)
-    # Noise-free synthetic target: the optimum is exact; 1e-6 allows for the optimiser's
-    # stopping rule on a loss that is ~(dK/K)^2 near the optimum.
-    assert result.params["area_modulus"] == pytest.approx(100.0, rel=1e-6)
-    assert result.converged
+def test_dynamic_case_config_errors(tmp_path):
+    from dpdjax.commands.fit import FitConfigError, build_case
+    from dpdjax.config import parse_config
+
+    raw = {"fit": {"case": "dynamic", "free": ["area_modulus"]},
+           "start": {"area_modulus": 280.0}, "targets": {"area_modulus": 400.0},
+           "case": {}}
+    with pytest.raises(FitConfigError, match="case.system: missing"):
+        build_case(raw)
+    with pytest.raises(ValueError, match="case.target_seeds: shares seeds"):
+        fit_cases.DynamicShellCase(parse_config(DYNAMIC_SYSTEM), seeds=(0, 1),
+                                   target_seeds=(1, 2))
+    water = parse_config('[system]\nshell = "none"\nbox = [6.0, 6.0, 6.0]\n'
+                         '[run]\nsteps = 100\ndt = 0.01\n')
+    with pytest.raises(ValueError, match="a shell and a pressure load"):
+        fit_cases.DynamicShellCase(water)
 
 
 def test_minimize_rejects_bad_bounds_and_keeps_best_on_nan(tmp_path):
@@ -224,15 +240,3 @@ def test_fit_refuses_to_overwrite_without_force(tmp_path):
                       f'out = "{tmp_path / "out"}"\n[start]\narea_modulus = 70.0\n')
     with pytest.raises(FitConfigError, match="exists"):
         run_fit(config)
-
-
-def test_dynamic_target_can_change_after_first_evaluation():
-    # The target is an argument of the compiled loss, not a constant baked in at the
-    # first trace: a new target gives the new loss (here: zero at the new truth).
-    case = _dynamic_case()
-    base_target = case.target
-    try:
-        case.set_target({"area_modulus": 80.0})
-        assert case.value_and_grad({"area_modulus": 80.0})[0] < 1e-28
-    finally:
-        case.target = base_target

@@ -11,7 +11,6 @@ import dataclasses
 import os
 import subprocess
 import sys
-import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +19,7 @@ import pytest
 
 from dpdjax import simulate
 from dpdjax.config import parse_config
-from dpdjax.driver import Driver, broadcast, replica, stack
+from dpdjax.driver import Driver, replica, stack
 from dpdjax.runner import build
 from dpdjax.system import build_system
 

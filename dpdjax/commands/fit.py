@@ -4,7 +4,7 @@ The config is TOML (see ``configs/fit_*.toml``)::
 
     [fit]
     case = "sheet"            # "sheet" (S3.1), "nonlinear" (S9 a3/a4), "gv" (S3.3),
-                              # "dynamic" (S81-S84)
+                              # "dynamic" (a shell in DPD water under a pressure ramp)
     free = ["area_modulus", ...]   # MembraneParams fields to fit
     log_space = true          # fit log(p): keeps moduli positive
     max_iterations = 100
@@ -86,8 +86,9 @@ def load_fit_config(path) -> dict:
     return raw
 
 
-def build_case(raw: dict):
-    """The case object and a ``response(values) -> dict`` for plotting fitted vs target."""
+def build_case(raw: dict, base_dir=None):
+    """The case object and a ``response(values) -> dict`` for plotting fitted vs target
+    (``base_dir``: where relative paths of the fit config resolve from)."""
     from .. import elastic, fit_cases, units
     from ..membrane import MembraneParams
 
@@ -126,20 +127,41 @@ def build_case(raw: dict):
         targets = {"E_l": el, "G": table["longitudinal_shear"].model, **targets}
         case = _construct(fit_cases.GasVesicleCase, options, targets, base)
         return case, case.measure
-    case = _construct(fit_cases.DynamicShellCase, options, base)
+    # the coupled run: [case] system names its config (relative to the fit config);
+    # [base] overrides the shell's membrane parameters, [targets] are the truth
+    options = dict(options)
+    system = options.pop("system", None)
+    if system is None:
+        raise FitConfigError("case.system: missing; allowed: the path of a coupled run "
+                             "config (a shell and a pressure load), e.g. "
+                             "\"fit_dynamic_system.toml\"")
+    path = pathlib.Path(system)
+    if not path.is_absolute() and base_dir is not None:
+        path = pathlib.Path(base_dir) / path
+    fixed = {"config": path}
+    if raw.get("base"):
+        from ..config import load_config
+
+        shell = load_config(path).shell
+        fixed["base"] = MembraneParams(
+            area_modulus=shell["area_modulus"], shear_modulus=shell["shear_modulus"],
+            bending=shell["bending"])._replace(**{k: float(v) for k, v in raw["base"].items()})
+    case = _construct(fit_cases.DynamicShellCase, options, **fixed)
     case.set_target(targets)
-    return case, lambda values: {"volume": case._history(values)}
+    return case, lambda values: {"volume": case.measure(values)["volume"]}
 
 
-def _construct(cls, options, *args):
-    """``cls(*args, **options)`` with an unknown [case] key reported as a config error."""
+def _construct(cls, options, *args, **fixed):
+    """``cls(*args, **options, **fixed)`` with an unknown [case] key reported as a config
+    error (``fixed``: arguments the fit config sets elsewhere)."""
     import inspect
-    allowed = [n for n in inspect.signature(cls).parameters if n not in ("targets", "base")]
+    allowed = [n for n in inspect.signature(cls).parameters
+               if n not in ("targets", "base", "config")]
     unknown = set(options) - set(allowed)
     if unknown:
         raise FitConfigError(f"unknown key(s) case.{sorted(unknown)} for {cls.__name__}; "
                              f"allowed: {allowed}")
-    return cls(*args, **options)
+    return cls(*args, **options, **fixed)
 
 
 def run_fit(config_path, out=None, quiet=False, force=False) -> dict:
@@ -158,7 +180,7 @@ def run_fit(config_path, out=None, quiet=False, force=False) -> dict:
         raise FitConfigError(f"output: {existing[0]} exists; allowed: a new --out, or "
                              "--force to overwrite")
     out_dir.mkdir(parents=True, exist_ok=True)
-    case, response = build_case(raw)
+    case, response = build_case(raw, pathlib.Path(config_path).parent)
     free = settings["free"]
     start = {n: float(raw["start"][n]) for n in free}
     bounds = {n: tuple(float(v) for v in pair) for n, pair in raw.get("bounds", {}).items()}
@@ -173,6 +195,9 @@ def run_fit(config_path, out=None, quiet=False, force=False) -> dict:
                "converged": result.converged, "message": result.message,
                "wall_time_s": result.wall_time,
                "targets": raw.get("targets", {})}
+    if settings["case"] == "dynamic":
+        summary["target_measurement"] = case.target_measurement
+        summary["measured_at_fit"] = case.measure(result.params)
     if settings["case"] in ("sheet", "gv"):
         summary["measured_at_fit"] = response(result.params)
         summary["targets"] = case.targets
@@ -221,22 +246,15 @@ def _plot(out_dir, kind, result, case, response, start):
     ax1.set_xlabel("evaluation")
     ax1.set_ylabel("loss")
     ax1.set_title(f"{kind}: loss history")
-    if kind == "dynamic":
-        ax2.plot(np.asarray(case.target), "k-", label="target")
-        ax2.plot(np.asarray(response(start)["volume"]), "--", label="start")
-        ax2.plot(np.asarray(response(result.params)["volume"]), ":", label="fitted")
-        ax2.set_xlabel(f"record (every {case.record_every} steps)")
-        ax2.set_ylabel("volume [r_c^3]")
-    else:
-        keys = sorted(case.targets)
-        fitted = response(result.params)
-        initial = response(start)
-        idx = np.arange(len(keys))
-        ax2.bar(idx - 0.25, [initial[k] / case.targets[k] for k in keys], 0.25, label="start")
-        ax2.bar(idx, [fitted[k] / case.targets[k] for k in keys], 0.25, label="fitted")
-        ax2.axhline(1.0, color="k", lw=0.8)
-        ax2.set_xticks(idx, keys, rotation=30)
-        ax2.set_ylabel("measured / target")
+    keys = sorted(case.targets)
+    fitted = response(result.params)
+    initial = response(start)
+    idx = np.arange(len(keys))
+    ax2.bar(idx - 0.25, [initial[k] / case.targets[k] for k in keys], 0.25, label="start")
+    ax2.bar(idx, [fitted[k] / case.targets[k] for k in keys], 0.25, label="fitted")
+    ax2.axhline(1.0, color="k", lw=0.8)
+    ax2.set_xticks(idx, keys, rotation=30)
+    ax2.set_ylabel("measured / target")
     ax2.legend()
     fig.tight_layout()
     fig.savefig(out_dir / "fit.png", dpi=120)
