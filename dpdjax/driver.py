@@ -18,13 +18,13 @@ host:
 step and beads (`BlowUp`).
 
 Replicas (ensembles). With ``replicas=R`` every leaf of the parameters and of the state
-carries a leading replica axis (`stack`, `broadcast`), the chunk is
-``jax.vmap(chunk_fn)`` (or a ``lax.map`` over the replicas on a CPU, `BATCHING`), and
-all replicas share one neighbor-list capacity (the largest
-any of them needs; an overflow in any replica re-allocates all of them, and the replay is
-exact for each). With ``devices`` (more than one), the replica axis is sharded over
-them (``jax.shard_map`` over a one-axis ``Mesh``, the arrays placed with a
-``NamedSharding``): each device advances its own replicas, and the results equal the single-device run. Several hosts join by calling
+carries a leading replica axis (`stack`, `broadcast`), the chunk is ``jax.vmap(chunk_fn)``
+(or a ``lax.map`` over the replicas on a CPU, `BATCHING`), and all replicas share one
+neighbor-list capacity (the largest any of them needs; an overflow in any replica
+re-allocates all of them, and the replay is exact for each). With ``devices`` (more than
+one), the replica axis is sharded over them (``jax.shard_map`` over a one-axis ``Mesh``,
+the arrays placed with a ``NamedSharding``): each device advances its own replicas, and
+the results equal the single-device run. Several hosts join by calling
 ``jax.distributed.initialize()`` before building the driver and passing
 ``jax.devices()`` (all processes' devices), with R a multiple of the device count.
 """

@@ -5,7 +5,8 @@
   every step inside the compiled chunk (`PressureSchedule.at_step`, called by
   `dpdjax.simulate`): the force of step ``n`` uses ``a_ww(n dt)``. The schedule is a
   function of the step only, so a restart replays it exactly. The measured pressure is
-  compared with the Groot-Warren equation of state `eos_pressure` (``p = rho k_BT + alpha a rho^2``, Fig. S9).
+  compared with the Groot-Warren equation of state `eos_pressure` (``p = rho k_BT +
+  alpha a rho^2``, Fig. S9).
 * **Forces on vertex groups**, pure ``jnp`` functions of the unwrapped shell vertices,
   added to the membrane force inside the compiled step:
 

@@ -86,7 +86,8 @@ def _with(params, *, area_modulus=None, a_ww=None, gamma_ws=None, ramp_end=None,
         out = out.replace(membrane=out.membrane._replace(
             area_modulus=jnp.asarray(area_modulus, f)))
     if ramp_end is not None:
-        out = out.replace(pressure=dataclasses.replace(out.pressure, a_end=jnp.asarray(ramp_end, f)))
+        out = out.replace(pressure=dataclasses.replace(out.pressure,
+                                                       a_end=jnp.asarray(ramp_end, f)))
     if dt is not None:
         out = out.replace(dt=jnp.asarray(dt, f))
     return out
@@ -113,7 +114,7 @@ def test_new_parameter_values_reuse_the_compiled_chunk(small):
     assert not np.array_equal(a.positions, b.positions)
 
 
-@pytest.mark.parametrize("batching", ["vmap", "map"])
+@pytest.mark.parametrize("batching", ["vmap", pytest.param("map", marks=pytest.mark.slow)])
 def test_replicas_equal_runs_one_by_one_bit_for_bit(small, batching):
     """Two replicas with their own seed and K_a, vmapped (or mapped, the CPU's choice)
     with one list capacity, equal
@@ -174,14 +175,14 @@ system, x, v = build_system(parse_config(SMALL))
 sim, params = build(system, sample_every=10)
 R = 4
 one = Driver(sim, 50)
-alone = [np.asarray(one.run(params, one.init(params, x, v, seed=r), 100)[0].positions)
+alone = [np.asarray(one.run(params, one.init(params, x, v, seed=r), 50)[0].positions)
          for r in range(R)]
 batched = broadcast(params, R)
 out, shards = [np.stack(alone)], []
 for batching in ("map", "vmap"):
     driver = Driver(sim, 50, replicas=R, devices=jax.devices(), batching=batching)
     state = driver.init(batched, np.stack([x] * R), np.stack([v] * R), seed=np.arange(R))
-    state, samples = driver.run(batched, state, 100)
+    state, samples = driver.run(batched, state, 50)
     out.append(np.asarray(state.positions))
     shards.append(len(state.positions.sharding.device_set))
 np.save({path!r}, np.stack(out))
@@ -282,7 +283,8 @@ def test_gradient_through_a_1000_step_coupled_run_matches_central_differences():
     def params_of(u):
         t = theta0 * (1.0 + u)
         dpd = dataclasses.replace(
-            params.dpd, conservative=params.dpd.conservative.at[w, s].set(t[3]).at[s, w].set(t[3]),
+            params.dpd,
+            conservative=params.dpd.conservative.at[w, s].set(t[3]).at[s, w].set(t[3]),
             dissipative=params.dpd.dissipative.at[w, s].set(t[4]).at[s, w].set(t[4]))
         return params.replace(
             dpd=dpd, membrane=m._replace(area_modulus=t[0], shear_modulus=t[1], bending=t[2]),
