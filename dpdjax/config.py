@@ -17,8 +17,8 @@ Layout (every section and key is listed in `SCHEMA`; see ``configs/*.toml``)::
               gas_mass_density (m/r_c^3; default Table S3), exclusion (r_c)
     [dpd]     kernel_power; [dpd.conservative] / [dpd.dissipative]: "a_b" keys, e.g.
               water_shell = 100.0 (either order; every present pair defaults below)
-    [run]     steps, dt, dtype, chunk_steps, sample_every, frame_every, checkpoint_every,
-              leak_every, equilibrate_steps, equilibrate_dt (fluid relaxation around the
+    [run]     steps, dt, substeps, dtype, chunk_steps, sample_every, frame_every,
+              checkpoint_every, leak_every, equilibrate_steps, equilibrate_dt (fluid relaxation around the
               fixed shell before step 0, `dpdjax.runner.Job.relax_fluid`)
     [output]  path (HDF5; the XDMF and the plot sit beside it), plot
     [[load]]  protocol terms, see `dpdjax.protocols` (type = "pressure", "tweezers",
@@ -178,6 +178,8 @@ SCHEMA: dict[str, dict[str, _Field]] = {
     "run": {
         "steps": _f(int, _REQUIRED, "positive_int", "number of steps"),
         "dt": _f(_NUMBER, _REQUIRED, "positive", "time step (Table S2: 1e-4)"),
+        "substeps": _f(int, 1, "positive_int",
+                       "shell substeps per step (impulse multiple time stepping)"),
         "dtype": _f(str, "float64", ("float64", "float32"), "float precision"),
         "chunk_steps": _f(int, 100, "positive_int", "steps per compiled chunk"),
         "sample_every": _f(int, 100, "positive_int", "observable interval (steps)"),
@@ -305,6 +307,9 @@ def parse_config(text: str, base: pathlib.Path | None = None) -> Config:
     if kind == "none" and any(v is not None for k, v in raw.get("shell", {}).items()):
         raise ConfigError("shell: a [shell] section needs system.shell = 'emb' or 'gv'; "
                           "allowed: omit [shell] for shell = 'none'")
+    if kind == "none" and sections["run"]["substeps"] > 1:
+        raise ConfigError(f"run.substeps: {sections['run']['substeps']} without a shell; "
+                          "allowed: 1 (the substeps integrate the shell's own force)")
     sections["shell"] = _shell_defaults(kind, sections["shell"], base)
     if sections["fluid"]["gas_mass_density"] is None:
         sections["fluid"]["gas_mass_density"] = _table_s3(kind).get("gas_density", 1.0)

@@ -84,7 +84,7 @@ def build(system: System, sample_every: int | None = None, sample="coupled"
         membrane, reference = s.params, s.reference
     sim = Simulator(system.params, system.box, system.species, shell=shell,
                     sample=sample, sample_every=int(sample_every or cfg.run["sample_every"]),
-                    **options)
+                    substeps=int(cfg.run["substeps"]), **options)
     params = Params(dpd=system.params, dt=float(cfg.run["dt"]), membrane=membrane,
                     reference=reference, pressure=pressure, loads=tuple(loads))
     return sim, cast_params(params, system.dtype)

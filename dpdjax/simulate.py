@@ -235,6 +235,9 @@ class Simulator:
         added to the force (e.g. a wall's body force in an experiment).
       region: ``[N]`` int region of every bead for the coupled virial (1 outside, 0
         inside the shell, -1 not counted); default from the species.
+      substeps: n of the multiple-time-step integrator (`step_fn`): the shell's own
+        force (membrane energy and vertex loads) integrated at ``dt / n`` inside each
+        step of the DPD forces; 1 (default) is the single-step S81-S84 scheme.
     """
 
     def __init__(self, dpd: DPDParameters, box, species=None, shell: Shell | None = None,
@@ -242,7 +245,7 @@ class Simulator:
                  neighbor_settings: _neighbors.NeighborSettings = _neighbors.NeighborSettings(),
                  noise: str = "gaussian", sample=None, sample_every: int = 1,
                  wall_species: tuple[str, ...] = (), extra_force: ExtraForce | None = None,
-                 region=None):
+                 region=None, substeps: int = 1):
         self.box = validate_box(box, dpd.cutoff)
         if dpd.n_species > 1 and species is None:
             raise ValueError("species: per-bead species ids are required for "
@@ -258,6 +261,16 @@ class Simulator:
                              "function (params, state) -> pytree")
         if int(sample_every) < 1:
             raise ValueError(f"sample_every: {sample_every}; allowed: >= 1")
+        if int(substeps) < 1:
+            raise ValueError(f"substeps: {substeps}; allowed: >= 1")
+        if int(substeps) > 1 and shell is None:
+            raise ValueError(f"substeps: {substeps} without a shell; allowed: 1 (the "
+                             "inner steps integrate the shell's own force)")
+        if int(substeps) > 1 and float(lam) != integrate.DEFAULT_LAMBDA:
+            raise ValueError(f"lam: {lam} with substeps = {substeps}; allowed: "
+                             f"{integrate.DEFAULT_LAMBDA} (the impulse scheme evaluates "
+                             "the DPD force at the half-kicked velocities, lambda = 1/2)")
+        self.substeps = int(substeps)
         self.species_names = dpd.species
         self.n_species = dpd.n_species
         self.cutoff = dpd.cutoff
@@ -334,14 +347,16 @@ class Simulator:
         rest = jnp.zeros((positions.shape[0] - self.n_vertices, 3), positions.dtype)
         return jnp.concatenate([f, rest])
 
-    def force(self, params: Params, positions, velocities, step, pairs, seed) -> jax.Array:
-        """``[N, 3]`` total force at ``step``: DPD pairs (Eqs. 1-3), shell, extra term."""
+    def force(self, params: Params, positions, velocities, step, pairs, seed,
+              shell: bool = True) -> jax.Array:
+        """``[N, 3]`` total force at ``step``: DPD pairs (Eqs. 1-3), shell (unless
+        ``shell`` is False: the impulse scheme's slow force), extra term."""
         dtype = positions.dtype
         dpd = self.dpd_at(params, step)
         f = _forces.dpd_forces(positions, velocities, self.species, pairs.idx, dpd,
                                jnp.asarray(self.box, dtype), seed, step,
                                jnp.asarray(params.dt, dtype), self.noise)
-        if self.shell is not None:
+        if shell and self.shell is not None:
             f = f + self.shell_force(params, positions, step)
         if self.extra_force is not None:
             f = f + self.extra_force(params, positions, velocities, step, pairs)
@@ -365,6 +380,8 @@ class Simulator:
         S83, half-skin rule). ``axis_name``: the replica axis when called under
         ``jax.vmap(..., axis_name=...)`` (the list is then rebuilt only on steps where a
         replica needs it, `dpdjax.dpd.neighbors.update`)."""
+        if self.substeps > 1:
+            return self._impulse_step(params, state, axis_name)
         md = state.md
         dpd = self.dpd_at(params, md.step + 1)
         masses = _masses(dpd, self.species, md.positions.shape[0])
@@ -377,6 +394,53 @@ class Simulator:
             shift_fn=integrate.periodic_shift(self.box), lam=self.lam,
             prepare_fn=lambda x, nbrs: _neighbors.update(nbrs, x, axis_name))
         return State(md, pairs)
+
+    def _impulse_step(self, params: Params, state: State, axis_name=None) -> State:
+        """One step of the impulse (r-RESPA) multiple-time-step scheme.
+
+        With ``dt`` the step, ``h = dt / n``, F_s the DPD (+ extra) force, F_f the shell's
+        own force (membrane energy and vertex loads, on the vertex rows):
+
+            v += dt/2 F_s(t) / m                                   (slow half kick)
+            n times:  v += h/2 F_f / m;  x += h v;  v += h/2 F_f(x) / m
+            F_s(t+dt) = F_s(x(t+dt), v)                            (after the inner loop)
+            v += dt/2 F_s(t+dt) / m                                (slow half kick)
+
+        With n = 1 and F_f folded into F_s this is S81-S84 at lambda = 1/2 (the DPD force
+        sees the half-kicked velocity, S82's predictor). The fluid beads only drift in the
+        inner loop (F_f is zero on them). ``MDState.forces`` keeps the total F_s + F_f;
+        F_s(t) is recovered as the total minus F_f(x(t)), recomputed (the membrane term is
+        ~2 % of a step), so a checkpoint restarts the same way.
+        """
+        md = state.md
+        n = self.substeps
+        dtype = md.positions.dtype
+        dt = jnp.asarray(params.dt, dtype)
+        h = dt / n
+        dpd = self.dpd_at(params, md.step + 1)
+        inv_mass = (1.0 / _masses(dpd, self.species, md.positions.shape[0]).astype(dtype)
+                    )[:, None]
+        shift = integrate.periodic_shift(self.box)
+        fast = self.shell_force(params, md.positions, md.step)
+        velocities = md.velocities + (0.5 * dt) * (md.forces - fast) * inv_mass
+
+        def inner(carry, _):
+            x, v, f, displacement = carry
+            v = v + (0.5 * h) * f * inv_mass
+            delta = h * v
+            x = shift(x, delta)
+            f = self.shell_force(params, x, md.step + 1)
+            v = v + (0.5 * h) * f * inv_mass
+            return (x, v, f, displacement + delta), None
+
+        (positions, velocities, fast, displacement), _ = jax.lax.scan(
+            inner, (md.positions, velocities, fast, md.displacement), None, length=n)
+        pairs = _neighbors.update(state.pairs, positions, axis_name)
+        slow = self.force(params, positions, velocities, md.step + 1, pairs, md.seed,
+                          shell=False)
+        velocities = velocities + (0.5 * dt) * slow * inv_mass
+        return State(integrate.MDState(positions, velocities, slow + fast, displacement,
+                                       md.step + 1, md.seed), pairs)
 
     def sample_fn(self, params: Params, state: State):
         """The chunk's sample of ``state`` (`SAMPLES`), or None."""

@@ -1,0 +1,132 @@
+"""The impulse (r-RESPA) multiple-time-step scheme of `dpdjax.simulate` (issue 14):
+the shell's own force at dt / n inside each DPD step.
+
+Same small coupled system as tests/test_simulate.py (Table S3 shell on a level-2
+icosphere of radius 2 r_c, gas inside, water outside, 934 beads, float64). What is
+validated here: the scheme's algebra (n = 1 is S81-S84), energy conservation without
+the thermostat at a ten times longer outer step, exact chunking, and the config. The
+coupled-run validation of issue 14 (temperatures per species, breathing spectrum, S71
+slope, leaks over long runs, the stability bound) is not done yet.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax import membrane as mb
+from dpdjax.config import ConfigError, parse_config
+from dpdjax.dpd.forces import pair_terms
+from dpdjax.driver import Driver
+from dpdjax.runner import build
+from dpdjax.simulate import Simulator
+from dpdjax.system import build_system
+from test_simulate import SMALL
+
+# no thermostat (gamma = 0, hence sigma = 0) and no load: a Hamiltonian system
+NVE = SMALL.replace("[fluid]", """[dpd.dissipative]
+water_water = 0.0
+gas_gas = 0.0
+gas_water = 0.0
+shell_water = 0.0
+gas_shell = 0.0
+[fluid]""")
+NVE = NVE[:NVE.index("[[load]]")]
+
+
+@pytest.fixture(scope="module")
+def nve():
+    jax.config.update("jax_enable_x64", True)
+    system, x, v = build_system(parse_config(NVE))
+    return system, x, v
+
+
+def _with_substeps(system, n):
+    base, params = build(system, sample_every=1)
+    sim = Simulator(params.dpd, system.box, system.species, shell=base.shell,
+                    wall_species=base.wall_species, substeps=n)
+    return sim, params
+
+
+def _energy(sim, params, state):
+    """Kinetic + DPD conservative (a w^2 / 2 per pair) + membrane energy."""
+    md = state.md
+    m = params.dpd.mass[sim.species]
+    kinetic = 0.5 * jnp.sum(m[:, None] * md.velocities ** 2)
+    t = pair_terms(md.positions, md.velocities, sim.species, state.pairs.idx, params.dpd,
+                   jnp.asarray(sim.box), md.seed, md.step, params.dt)
+    r = jnp.where(t.mask, 1.0 / t.inverse_distance, 1.0)
+    pair = jnp.sum(jnp.where(t.mask, 0.5 * t.conservative * (1.0 - r), 0.0))
+    vertices = sim.shell_vertices(md.positions)
+    return kinetic + pair + mb.membrane_energy(vertices, params.reference, params.membrane,
+                                               sim.shell.model)
+
+
+def test_one_substep_is_the_single_step_scheme(nve):
+    """With n = 1 the impulse step is S81-S84 at lambda = 1/2 (the DPD force sees the
+    half-kicked velocity, S82's predictor): 20 steps agree to round-off (1e-12
+    relative; the two differ only in the order of the same additions)."""
+    system, x, v = nve
+    sim, params = _with_substeps(system, 1)
+    driver = Driver(sim, 10)
+    start = driver.init(params, x, v, seed=1)
+
+    def run(step):
+        return jax.jit(lambda s: jax.lax.scan(lambda c, _: (step(params, c), None), s,
+                                              None, length=20)[0])(start)
+
+    single = run(sim.step_fn)
+    impulse = run(sim._impulse_step)
+    np.testing.assert_allclose(impulse.velocities, single.velocities, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(impulse.positions, single.positions, rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_ten_substeps_conserve_energy_at_ten_times_the_step(nve):
+    """Without a thermostat the total energy of shell + gas + water, over 0.05 tau:
+    the outer step 1e-3 with 10 substeps keeps it as well as the single step at 1e-4
+    (within 2x of its largest excursion; measured over 0.2 tau: 1.8e-2 vs 1.2e-2 per
+    bead), and 2 substeps at 1e-4 better than 1 (the stiff shell, omega dt ~ 0.45 at
+    1e-4, dominates the single step's error)."""
+    system, x, v = nve
+    excursion = {}
+    for dt, n in ((1e-4, 1), (1e-4, 2), (1e-3, 10)):
+        sim, params = _with_substeps(system, n)
+        params = params.replace(dt=jnp.asarray(dt))
+        driver = Driver(sim, 10)
+        state = driver.init(params, x, v, seed=1)
+        e0 = float(_energy(sim, params, state))
+        energy = jax.jit(lambda s, sim=sim, params=params: _energy(sim, params, s))
+        worst = 0.0
+        for _ in range(int(round(0.05 / dt)) // 10):
+            state, _ = driver.run(params, state, 10)
+            worst = max(worst, abs(float(energy(state)) - e0))
+        excursion[(dt, n)] = worst / x.shape[0]
+    assert excursion[(1e-3, 10)] < 2.0 * excursion[(1e-4, 1)], excursion
+    assert excursion[(1e-4, 2)] < excursion[(1e-4, 1)], excursion
+
+
+def test_chunks_of_the_impulse_scheme_join_exactly(nve):
+    """A run cut into chunks equals one chunk bit for bit (the state carries the total
+    force; the slow part is recovered the same way after a cut, a checkpoint or a
+    replay)."""
+    system, x, v = nve
+    sim, params = _with_substeps(system, 4)
+    params = params.replace(dt=jnp.asarray(4e-4))
+    whole, cut = Driver(sim, 20), Driver(sim, 5)
+    a, _ = whole.run(params, whole.init(params, x, v, seed=3), 20)
+    b, _ = cut.run(params, cut.init(params, x, v, seed=3), 20)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.velocities, b.velocities)
+
+
+def test_substeps_config():
+    water = '[system]\nshell = "none"\nbox = [6.0, 6.0, 6.0]\n[run]\nsteps = 100\ndt = 0.01\n'
+    with pytest.raises(ConfigError, match="run.substeps: 2 without a shell"):
+        parse_config(water + "substeps = 2\n")
+    with pytest.raises(ConfigError, match="run.substeps"):
+        parse_config(water + "substeps = 0\n")
+    config = parse_config(SMALL.replace("dt = 1e-4", "dt = 1e-3\nsubsteps = 10"))
+    assert config.run["substeps"] == 10
