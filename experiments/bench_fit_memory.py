@@ -2,7 +2,7 @@
 
 Reverse mode through ``n_steps`` steps of the coupled run (shell + gas + water, DPD
 S79-S80, modified velocity-Verlet S81-S84; the 934-bead system of
-``tests/test_simulate.py``: level-2 Table S3 shell, 7^3 box, float64) by
+``configs/small_emb.toml``: level-2 Table S3 shell, 7^3 box, float64) by
 `dpdjax.simulate.rollout`, the time-averaged shell volume differentiated with respect
 to the membrane parameters, with and without ``jax.checkpoint`` on each chunk (chunk
 length ~ sqrt(n_steps), the memory-optimal block). Memory is XLA's compiled
@@ -31,9 +31,7 @@ import jax.numpy as jnp  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
-
-from test_simulate import SMALL  # noqa: E402
+SMALL = (ROOT / "configs" / "small_emb.toml").read_text()
 
 from dpdjax import simulate  # noqa: E402
 from dpdjax.config import parse_config  # noqa: E402

@@ -7,7 +7,7 @@ run length and scatters over noise seeds. This script measures by how much, for 
 time-averaged shell volume ``<V>_L`` of a small coupled run, and tests a windowed
 (truncated-backpropagation) estimator.
 
-System: ``tests/test_simulate.py``'s ``SMALL`` (copied below): a Table S3 EMB shell on a
+System: ``configs/small_emb.toml`` (also the tests'): a Table S3 EMB shell on a
 level-2 icosphere of radius 2 r_c, 21 light gas beads inside (Table S3, m = 1.3e-3),
 751 water beads in a 7^3 box, 934 beads, float64, dt = 1e-4, the pressure ramp
 ``a_ww`` 25 -> 40 over 0.1 tau (1000 steps), then held. Two kernel variants:
@@ -88,31 +88,9 @@ from dpdjax.driver import Driver  # noqa: E402
 from dpdjax.runner import build  # noqa: E402
 from dpdjax.system import build_system  # noqa: E402
 
-# tests/test_simulate.py's SMALL system (934 beads, float64, dt = 1e-4, ramp 25 -> 40).
-CONFIG = """
-[system]
-shell = "emb"
-box = [7.0, 7.0, 7.0]
-seed = 1
-[shell]
-radius = 2.0
-level = 2
-[run]
-steps = 1000
-dt = 1e-4
-equilibrate_steps = 0
-sample_every = 10
-dtype = "float64"
-[fluid]
-gas_calibration_steps = 0
-[[load]]
-type = "pressure"
-schedule = "ramp"
-a_start = 25.0
-a_end = 40.0
-t_start = 0.0
-t_end = 0.1
-"""
+ROOT = Path(__file__).resolve().parents[1]
+# configs/small_emb.toml (934 beads, float64, dt = 1e-4, ramp 25 -> 40).
+CONFIG = (ROOT / "configs" / "small_emb.toml").read_text()
 VARIANTS = {
     "default": "",
     "k1": "\n[dpd.kernel_power]\nshell_water = 1.0\ngas_shell = 1.0\n",

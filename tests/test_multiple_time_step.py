@@ -9,7 +9,6 @@ coupled-run validation of issue 14 (temperatures per species, breathing spectrum
 slope, leaks over long runs, the stability bound) is not done yet.
 """
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp

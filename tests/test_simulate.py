@@ -1,14 +1,13 @@
 """The pure core (dpdjax.simulate, dpdjax.driver): parameters as leaves, ensembles,
 devices, gradients through coupled runs (issue 13).
 
-The coupled system is the smallest the builder accepts with all three phases: a
-Table S3 shell on a level-2 icosphere of radius 2 r_c (162 vertices, crossing barrier
-above the builder's 20 k_BT), 21 gas beads inside, 751 water beads in a 7^3 box, float64,
-at the Table S2 dt = 1e-4.
+The coupled system is configs/small_emb.toml, the smallest the builder accepts with all
+three phases (934 beads, float64, the Table S2 dt = 1e-4).
 """
 
 import dataclasses
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -23,30 +22,8 @@ from dpdjax.driver import Driver, replica, stack
 from dpdjax.runner import build
 from dpdjax.system import build_system
 
-SMALL = """
-[system]
-shell = "emb"
-box = [7.0, 7.0, 7.0]
-seed = 1
-[shell]
-radius = 2.0
-level = 2
-[run]
-steps = 1000
-dt = 1e-4
-equilibrate_steps = 0
-sample_every = 10
-dtype = "float64"
-[fluid]
-gas_calibration_steps = 0
-[[load]]
-type = "pressure"
-schedule = "ramp"
-a_start = 25.0
-a_end = 40.0
-t_start = 0.0
-t_end = 0.1
-"""
+# configs/small_emb.toml (its header says why this system)
+SMALL = (pathlib.Path(__file__).parents[1] / "configs" / "small_emb.toml").read_text()
 
 
 @pytest.fixture(scope="module")
