@@ -127,5 +127,5 @@ def test_substeps_config():
         parse_config(water + "substeps = 2\n")
     with pytest.raises(ConfigError, match="run.substeps"):
         parse_config(water + "substeps = 0\n")
-    config = parse_config(SMALL.replace("dt = 1e-4", "dt = 1e-3\nsubsteps = 10"))
+    config = parse_config(SMALL.replace("\ndt = 1e-4\n", "\ndt = 1e-3\nsubsteps = 10\n"))
     assert config.run["substeps"] == 10
