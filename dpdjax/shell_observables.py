@@ -30,7 +30,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from dpdjax.dpd.forces import pair_terms
 from dpdjax.membrane import enclosed_volume, surface_area
 
 __all__ = [

@@ -171,7 +171,7 @@ def _plot(out, res, mesh, fields, params):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import jax.numpy as jnp
-    from dpdjax.membrane import reference_geometry, energy_terms
+    from dpdjax.membrane import reference_geometry
 
     fig, ax = plt.subplots(1, 3, figsize=(14, 3.8))
     if "stretching" in res:

@@ -305,7 +305,7 @@ def wall_friction(setup: Setup, fits, force):
 def analyse(setup: Setup, samples, fit_margin: float, n_bins: int) -> dict:
     """Slip lengths, friction, stress, viscosity, temperatures and checks of one run."""
     fits, bulk = profile_fits(setup, samples, fit_margin, n_bins)
-    u, width, area = setup.u_walls, setup.width, setup.area
+    u, area = setup.u_walls, setup.area
     count = samples["count"]
     total = count.sum(0)
     with np.errstate(invalid="ignore", divide="ignore"):

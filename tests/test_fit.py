@@ -8,7 +8,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-import scipy.optimize
 
 from dpdjax import fit, fit_cases
 from dpdjax.membrane import MembraneParams
