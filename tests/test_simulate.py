@@ -280,3 +280,28 @@ def test_gradient_through_a_1000_step_coupled_run_matches_central_differences():
         fd = (float(value(e)[0]) - float(value(-e)[0])) / (2 * h)
         assert float(grad[k]) == pytest.approx(fd, rel=3e-4), name
     assert np.all(np.abs(np.asarray(grad)) > 0)
+
+
+def test_cli_replicas_write_one_output_per_replica(tmp_path):
+    """``dpdjax run CONFIG --replicas 2``: two output sets from one start, different
+    noise seeds (different trajectories), each a complete file; an ensemble restart is
+    refused in one line (exit 2)."""
+    import h5py
+
+    from dpdjax.cli import main
+
+    config = tmp_path / "small.toml"
+    config.write_text(SMALL.replace("\nsteps = 1000\n", "\nsteps = 100\n")
+                      .replace('path = "out/small_emb.h5"', f'path = "{tmp_path}/e.h5"'))
+    assert main(["run", str(config), "--replicas", "2", "--quiet"]) == 0
+    volumes = []
+    for r in range(2):
+        for suffix in (".h5", ".xdmf", ".ckpt.h5", ".png"):
+            assert (tmp_path / f"e_r{r}{suffix}").exists(), (r, suffix)
+        with h5py.File(tmp_path / f"e_r{r}.h5") as f:
+            volumes.append(f["observables/volume"][()])
+            assert list(f["frames/step"][()]) == [0]
+    assert len(volumes[0]) == len(volumes[1]) == 10
+    assert volumes[0][0] != volumes[1][0]
+    assert main(["run", str(config), "--replicas", "2", "--restart",
+                 str(tmp_path / "e_r0.ckpt.h5"), "--quiet"]) == 2

@@ -242,18 +242,19 @@ def run_command(args) -> int:
 
     # run.steps is the run's total (a restart continues up to it, like LAMMPS's
     # "run N upto"); --steps N asks for N steps from the start state, fresh or restored
+    start_step = int(run.replica(state, 0).step)      # every replica starts together
     if args.steps is not None:
         n_steps = args.steps
     else:
-        n_steps = config.run["steps"] - int(state.step)
+        n_steps = config.run["steps"] - start_step
         if n_steps <= 0:
-            print(f"nothing to do: {args.restart} is at step {int(state.step)}, run.steps = "
+            print(f"nothing to do: {args.restart} is at step {start_step}, run.steps = "
                   f"{config.run['steps']} (pass --steps N for N more steps)")
             return 0
     each = ensemble or [paths]
     previous = signal.signal(signal.SIGINT, on_sigint)
     try:
-        resume = None if checkpoint_data is None or args.force else int(state.step)
+        resume = None if checkpoint_data is None or args.force else start_step
         with contextlib.ExitStack() as stack:
             writers = [stack.enter_context(io.TrajectoryWriter(
                 p["h5"], run, force=True, resume_step=resume)) for p in each]
