@@ -227,8 +227,7 @@ class Driver:
         """
         positions = jnp.asarray(positions)
         velocities = jnp.asarray(velocities, positions.dtype)
-        positions = jnp.mod(positions, jnp.asarray(self.sim.box, positions.dtype))
-        pairs = self.allocate(positions)
+        pairs = self.allocate(positions)           # both wrap the positions into the box
         if self.replicas is not None:
             seed = jnp.broadcast_to(jnp.asarray(seed, jnp.uint32), (self.replicas,))
             step = jnp.full((self.replicas,), step, jnp.int32)
@@ -241,12 +240,6 @@ class Driver:
         positions (counted in ``stats.reallocations``)."""
         self.stats.extra_capacity = int(extra_capacity)
         self.stats.reallocations += 1
-        pairs = self.allocate(np.asarray(state.pairs.reference_position))
-        return self.place(dataclasses.replace(state, pairs=pairs))
-
-    def with_list(self, state: State) -> State:
-        """``state`` with a list allocated at the current ``stats.extra_capacity`` from its
-        reference positions (a restored checkpoint)."""
         pairs = self.allocate(np.asarray(state.pairs.reference_position))
         return self.place(dataclasses.replace(state, pairs=pairs))
 

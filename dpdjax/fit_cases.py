@@ -398,7 +398,6 @@ class DynamicShellCase:
         self.v = jnp.asarray(v, system.dtype)
         self.sim, self.params = build(system, sample_every, sample=self._sample)
         self.base = self.params.membrane if base is None else cast_params(base, system.dtype)
-        self._cast = lambda tree: cast_params(tree, system.dtype)
         self._drivers = {n: Driver(self.sim, chunk, MAX_STEP_DISPLACEMENT, replicas=n)
                          for n in {len(self.seeds), len(self.target_seeds)}}
         self.model = system.shell.model
@@ -422,10 +421,12 @@ class DynamicShellCase:
         standard error (from the per-seed means), and ``d<V>/d theta`` of every membrane
         parameter by the fluctuation formula."""
         from .driver import broadcast
+        from .simulate import cast_params
 
         seeds = self.seeds if seeds is None else tuple(seeds)
         driver = self._drivers[len(seeds)]
-        membrane = self._cast(self.base._replace(**{k: float(v) for k, v in values.items()}))
+        membrane = cast_params(self.base._replace(**{k: float(v) for k, v in values.items()}),
+                               self.system.dtype)
         params = broadcast(self.params.replace(membrane=membrane), len(seeds))
         r = len(seeds)
         state = driver.init(params, jnp.broadcast_to(self.x, (r,) + self.x.shape),

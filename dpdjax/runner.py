@@ -354,12 +354,13 @@ class Job:
             bad_replica = None
             try:
                 new_state, samples = self.driver.run(self.params, state, self.chunk_steps)
-                finite = [bool(np.isfinite(np.asarray(self.replica(samples, r)[k])).all())
-                          for r in range(self.replicas or 1) for k in samples]
-                bad = not all(finite)
-                why = "non-finite observables" if bad else ""
-                if bad and self.replicas is not None:
-                    bad_replica = finite.index(False) // len(samples)
+                # [replicas] (or one) flags: every sample of that run finite
+                finite = np.logical_and.reduce([
+                    np.isfinite(v).reshape(self.replicas or 1, -1).all(1)
+                    for v in samples.values()])
+                why = "" if finite.all() else "non-finite observables"
+                if why and self.replicas is not None:
+                    bad_replica = int(np.flatnonzero(~finite)[0])
             except ChunkBlowUp as err:
                 why, bad_replica = err.reason, err.replica
             if why:

@@ -313,10 +313,8 @@ class Simulator:
                                                                jnp.asarray(positions).dtype))
         _neighbors.check_capacity(positions, self.box, self.cutoff, self.settings,
                                   extra_capacity)
-        if capacity is not None:
-            return _neighbors.allocate_at(self.neighbor_fns, positions, capacity)
         return _neighbors.allocate(self.neighbor_fns, positions, extra_capacity,
-                                   self.settings.capacity_multiplier)
+                                   self.settings.capacity_multiplier, capacity)
 
     # -------------------------------------------------------------- pure functions
     def dpd_at(self, params: Params, step) -> DPDParameters:
@@ -485,9 +483,6 @@ class Simulator:
         return end, report
 
     # -------------------------------------------------------------- observables
-    def masses(self, params: Params, n: int) -> jax.Array:
-        return _masses(params.dpd, self.species, n)
-
     def fluid_sample(self, params: Params, state: State) -> dict[str, jax.Array]:
         """Fluid observables: temperature, pressure parts, momentum, MSD.
 

@@ -50,7 +50,6 @@ __all__ = [
     "neighbor_list_fns",
     "check_capacity",
     "allocate",
-    "allocate_at",
     "capacity_of",
     "reallocate",
     "update",
@@ -352,14 +351,23 @@ def update(pair_list: PairList, positions: jax.Array, axis_name=None) -> PairLis
 
 
 def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
-             capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER) -> PairList:
+             capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER,
+             capacity: tuple[int, int] | None = None) -> PairList:
     """A new `PairList` built at ``positions`` (host call).
 
     For the dense format the pair capacity is ``pairs x capacity_multiplier + N x
     extra_capacity``, as jax-md sizes its own sparse lists, rounded up to a multiple of
-    `cell_list.PAIR_CAPACITY_QUANTUM`.
+    `cell_list.PAIR_CAPACITY_QUANTUM`. ``capacity = (cell, pair)`` fixes both buffer
+    sizes instead of measuring them (the replicas of an ensemble share one shape;
+    ``"cells"`` builder only).
     """
-    neighbors = fns.allocate(positions, extra_capacity=extra_capacity)
+    if capacity is None:
+        neighbors = fns.allocate(positions, extra_capacity=extra_capacity)
+    elif getattr(fns.update, "_dpdjax_cell_list", False):
+        neighbors = fns.allocate(positions, capacity=capacity)
+    else:
+        raise ValueError("neighbor_builder: a fixed capacity (ensembles) needs the "
+                         "'cells' builder; allowed: 'cells'")
     zero = jnp.zeros((), jnp.int32)
     if _cell_list.is_cell_list(neighbors):
         return PairList(neighbors, neighbors.did_buffer_overflow.astype(bool), zero)
@@ -378,17 +386,6 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
 def capacity_of(pair_list: PairList) -> tuple[int, int]:
     """``(cell_capacity, pair_capacity)`` of a ``"cells"`` list (host ints)."""
     return int(pair_list.cell_list_capacity), int(pair_list.idx.shape[-1])
-
-
-def allocate_at(fns, positions: jax.Array, capacity: tuple[int, int]) -> PairList:
-    """A ``"cells"`` list at ``positions`` with the given ``(cell, pair)`` capacities
-    (so that the replicas of an ensemble share one shape; host call)."""
-    if not getattr(fns.update, "_dpdjax_cell_list", False):
-        raise ValueError("neighbor_builder: a fixed capacity (ensembles) needs the "
-                         "'cells' builder; allowed: 'cells'")
-    neighbors = fns.allocate(positions, capacity=capacity)
-    zero = jnp.zeros((), jnp.int32)
-    return PairList(neighbors, neighbors.did_buffer_overflow.astype(bool), zero)
 
 
 def reallocate(fns, pair_list: PairList, extra_capacity: int,
