@@ -216,7 +216,7 @@ class Driver:
             raise ValueError(f"positions: {positions.shape[0]} replicas; allowed: "
                              f"{self.replicas} (the driver's replicas)")
         sizes = [_neighbors.capacity_of(self.sim.allocate(x, extra)) for x in positions]
-        capacity = tuple(max(s[k] for s in sizes) for k in range(2))
+        capacity = tuple(max(s[k] for s in sizes) for k in range(len(sizes[0])))
         return stack([self.sim.allocate(x, extra, capacity=capacity) for x in positions])
 
     def init(self, params: Params, positions, velocities, seed=0, step: int = 0) -> State:

@@ -57,6 +57,9 @@ class MDState:
       displacement: ``[N, 3]`` unwrapped displacement accumulated since the start (MSD).
       step: ``[]`` int32 step counter; the state is at time ``step * dt``.
       seed: ``[]`` uint32 run seed (keys the pair noise).
+      fast_forces: ``[N, 3]`` the inner (fast) part of ``forces`` in a multiple-time-step
+        run (`dpdjax.simulate`; velocity-dependent and stochastic, so carried, not
+        recomputed); None in a single-step run.
     """
 
     positions: jax.Array
@@ -65,11 +68,13 @@ class MDState:
     displacement: jax.Array
     step: jax.Array
     seed: jax.Array
+    fast_forces: jax.Array | None = None
 
 
 jax.tree_util.register_dataclass(
     MDState,
-    data_fields=["positions", "velocities", "forces", "displacement", "step", "seed"],
+    data_fields=["positions", "velocities", "forces", "displacement", "step", "seed",
+                 "fast_forces"],
     meta_fields=[],
 )
 

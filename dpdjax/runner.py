@@ -244,7 +244,14 @@ class Job:
         md = MDState(*(jnp.asarray(c[k]) for k in ("positions", "velocities", "forces",
                                                     "displacement")),
                      step=jnp.asarray(c["step"], jnp.int32),
-                     seed=jnp.asarray(c["seed"], jnp.uint32))
+                     seed=jnp.asarray(c["seed"], jnp.uint32),
+                     fast_forces=(jnp.asarray(c["fast_forces"]) if "fast_forces" in c
+                                  else None))
+        if (md.fast_forces is None) == self.sim.impulse:
+            raise ValueError(f"restart: the checkpoint was written with "
+                             f"{'one step' if md.fast_forces is None else 'substeps'}, the "
+                             f"config has run.substeps = {self.sim.substeps}; allowed: the "
+                             "checkpoint's integrator")
         self.driver.stats.extra_capacity = int(c["extra_capacity"])
         pairs = self.driver.allocate(jnp.asarray(c["reference_position"]))
         self._set_leak_capacity(np.asarray(c["positions"]))

@@ -235,9 +235,14 @@ class Simulator:
         added to the force (e.g. a wall's body force in an experiment).
       region: ``[N]`` int region of every bead for the coupled virial (1 outside, 0
         inside the shell, -1 not counted); default from the species.
-      substeps: n of the multiple-time-step integrator (`step_fn`): the shell's own
-        force (membrane energy and vertex loads) integrated at ``dt / n`` inside each
-        step of the DPD forces; 1 (default) is the single-step S81-S84 scheme.
+      substeps: n of the multiple-time-step integrator (`step_fn`): the fast forces
+        (the shell's own force and every DPD pair with a bead of ``fast_species``)
+        integrated at ``dt / n`` inside each step of the remaining (water-water) DPD
+        forces; 1 (default) is the single-step S81-S84 scheme.
+      fast_species: the species whose beads are in the fast group (they must be the
+        first beads, as `dpdjax.system` lays them out: shell, gas); default ``("shell",
+        "gas")`` when substeps > 1. Given with substeps = 1, the impulse scheme runs
+        with one inner step (equal to S81-S84 up to round-off: a check of the scheme).
     """
 
     def __init__(self, dpd: DPDParameters, box, species=None, shell: Shell | None = None,
@@ -245,7 +250,8 @@ class Simulator:
                  neighbor_settings: _neighbors.NeighborSettings = _neighbors.NeighborSettings(),
                  noise: str = "gaussian", sample=None, sample_every: int = 1,
                  wall_species: tuple[str, ...] = (), extra_force: ExtraForce | None = None,
-                 region=None, substeps: int = 1):
+                 region=None, substeps: int = 1,
+                 fast_species: tuple[str, ...] | None = None):
         self.box = validate_box(box, dpd.cutoff)
         if dpd.n_species > 1 and species is None:
             raise ValueError("species: per-bead species ids are required for "
@@ -271,6 +277,18 @@ class Simulator:
                              f"{integrate.DEFAULT_LAMBDA} (the impulse scheme evaluates "
                              "the DPD force at the half-kicked velocities, lambda = 1/2)")
         self.substeps = int(substeps)
+        self.impulse = self.substeps > 1 or fast_species is not None
+        if fast_species is None:
+            fast_species = ("shell", "gas")
+        self.n_fast = 0
+        if self.impulse and species is not None:
+            ids = [dpd.species.index(name) for name in fast_species if name in dpd.species]
+            fast = np.isin(species, ids)
+            self.n_fast = int(fast.sum())
+            if not fast[: self.n_fast].all():
+                raise ValueError("fast_species: the beads of " + ", ".join(fast_species)
+                                 + " must come first (shell, then gas, then water); "
+                                 "allowed: the bead order of dpdjax.system")
         self.species_names = dpd.species
         self.n_species = dpd.n_species
         self.cutoff = dpd.cutoff
@@ -314,7 +332,8 @@ class Simulator:
         _neighbors.check_capacity(positions, self.box, self.cutoff, self.settings,
                                   extra_capacity)
         return _neighbors.allocate(self.neighbor_fns, positions, extra_capacity,
-                                   self.settings.capacity_multiplier, capacity)
+                                   self.settings.capacity_multiplier, capacity,
+                                   split=self.n_fast)
 
     # -------------------------------------------------------------- pure functions
     def dpd_at(self, params: Params, step) -> DPDParameters:
@@ -345,27 +364,64 @@ class Simulator:
         rest = jnp.zeros((positions.shape[0] - self.n_vertices, 3), positions.dtype)
         return jnp.concatenate([f, rest])
 
-    def force(self, params: Params, positions, velocities, step, pairs, seed,
-              shell: bool = True) -> jax.Array:
-        """``[N, 3]`` total force at ``step``: DPD pairs (Eqs. 1-3), shell (unless
-        ``shell`` is False: the impulse scheme's slow force), extra term."""
+    def force(self, params: Params, positions, velocities, step, pairs, seed) -> jax.Array:
+        """``[N, 3]`` total force at ``step``: DPD pairs (Eqs. 1-3), shell, extra term."""
         dtype = positions.dtype
-        dpd = self.dpd_at(params, step)
-        f = _forces.dpd_forces(positions, velocities, self.species, pairs.idx, dpd,
-                               jnp.asarray(self.box, dtype), seed, step,
-                               jnp.asarray(params.dt, dtype), self.noise)
-        if shell and self.shell is not None:
+        f = _forces.dpd_forces(positions, velocities, self.species, pairs.idx,
+                               self.dpd_at(params, step), jnp.asarray(self.box, dtype), seed,
+                               step, jnp.asarray(params.dt, dtype), self.noise)
+        if self.shell is not None:
             f = f + self.shell_force(params, positions, step)
         if self.extra_force is not None:
             f = f + self.extra_force(params, positions, velocities, step, pairs)
         return f
 
+    def slow_force(self, params: Params, positions, velocities, step, pairs, seed
+                   ) -> jax.Array:
+        """``[N, 3]`` outer force of the multiple-time-step scheme: the DPD pairs of two
+        fluid beads outside the fast group (``i >= n_fast``), and the extra term."""
+        dtype = positions.dtype
+        f = _forces.dpd_forces(positions, velocities, self.species, pairs.idx,
+                               self.dpd_at(params, step), jnp.asarray(self.box, dtype), seed,
+                               step, jnp.asarray(params.dt, dtype), self.noise,
+                               first_from=self.n_fast)
+        if self.extra_force is not None:
+            f = f + self.extra_force(params, positions, velocities, step, pairs)
+        return f
+
+    def fast_force(self, params: Params, positions, velocities, step, pairs, seed,
+                   substep) -> jax.Array:
+        """``[N, 3]`` inner force of the multiple-time-step scheme at inner step
+        ``substep`` (0 .. n - 1) of outer step ``step``: the shell's own force (membrane
+        energy, vertex loads) and every DPD pair with a bead of the fast group (shell
+        vertices and gas, ``pairs.fast``), its random force scaled for ``dt / n`` and
+        keyed on ``(seed, step, substep)``."""
+        dtype = positions.dtype
+        f = self.shell_force(params, positions, step)
+        if self.n_fast:
+            h = jnp.asarray(params.dt, dtype) / self.substeps
+            f = f + _forces.dpd_forces(positions, velocities, self.species, pairs.fast,
+                                       self.dpd_at(params, step),
+                                       jnp.asarray(self.box, dtype), seed, step, h,
+                                       self.noise, substep=substep)
+        return f
+
     def init_fn(self, params: Params, positions, velocities, pairs, seed=0,
                 step=0) -> State:
         """The `State` at ``positions`` (wrapped into the box), with the forces at
-        ``step`` (``f(t_0)`` of S81); ``pairs`` from `allocate` at these positions."""
+        ``step`` (``f(t_0)`` of S81); ``pairs`` from `allocate` at these positions. With
+        substeps, the fast part is kept as ``fast_forces`` (keyed as the last inner
+        evaluation of a step, substep n - 1)."""
         positions = jnp.mod(positions, jnp.asarray(self.box, positions.dtype))
         seed = jnp.asarray(seed, jnp.uint32)
+        if self.impulse:
+            step = jnp.asarray(step, jnp.int32)
+            fast = self.fast_force(params, positions, velocities, step, pairs, seed,
+                                   self.substeps - 1)
+            slow = self.slow_force(params, positions, velocities, step, pairs, seed)
+            md = integrate.MDState(positions, velocities, slow + fast,
+                                   jnp.zeros_like(positions), step, seed, fast)
+            return State(md, pairs)
 
         def force_fn(x, v, n, nbrs):
             return self.force(params, x, v, n, nbrs, seed)
@@ -375,10 +431,11 @@ class Simulator:
 
     def step_fn(self, params: Params, state: State, axis_name=None) -> State:
         """One modified velocity-Verlet step S81-S84 (the list refreshed between S81 and
-        S83, half-skin rule). ``axis_name``: the replica axis when called under
+        S83, half-skin rule), or with ``substeps`` > 1 one step of the impulse scheme
+        (`_impulse_step`). ``axis_name``: the replica axis when called under
         ``jax.vmap(..., axis_name=...)`` (the list is then rebuilt only on steps where a
         replica needs it, `dpdjax.dpd.neighbors.update`)."""
-        if self.substeps > 1:
+        if self.impulse:
             return self._impulse_step(params, state, axis_name)
         md = state.md
         dpd = self.dpd_at(params, md.step + 1)
@@ -396,49 +453,63 @@ class Simulator:
     def _impulse_step(self, params: Params, state: State, axis_name=None) -> State:
         """One step of the impulse (r-RESPA) multiple-time-step scheme.
 
-        With ``dt`` the step, ``h = dt / n``, F_s the DPD (+ extra) force, F_f the shell's
-        own force (membrane energy and vertex loads, on the vertex rows):
+        With ``dt`` the outer step, ``h = dt / n``, F_s the slow force (`slow_force`:
+        DPD pairs of two beads outside the fast group, extra term) and F_f the fast one
+        (`fast_force`: the shell's own force and every DPD pair with a shell or gas
+        bead):
 
             v += dt/2 F_s(t) / m                                   (slow half kick)
-            n times:  v += h/2 F_f / m;  x += h v;  v += h/2 F_f(x) / m
-            F_s(t+dt) = F_s(x(t+dt), v)                            (after the inner loop)
+            n times:  v += h/2 F_f / m;  x += h v;  F_f = F_f(x, v);  v += h/2 F_f / m
+            F_s(t+dt) = F_s(x(t+dt), v)     (v before the last inner closing kick)
             v += dt/2 F_s(t+dt) / m                                (slow half kick)
 
-        With n = 1 and F_f folded into F_s this is S81-S84 at lambda = 1/2 (the DPD force
-        sees the half-kicked velocity, S82's predictor). The fluid beads only drift in the
-        inner loop (F_f is zero on them). ``MDState.forces`` keeps the total F_s + F_f;
-        F_s(t) is recovered as the total minus F_f(x(t)), recomputed (the membrane term is
-        ~2 % of a step), so a checkpoint restarts the same way.
+        Each velocity-dependent force sees the half-kicked velocity (S82's predictor at
+        lambda = 1/2), so with n = 1 this is S81-S84 (the inner noise of substep 0 and
+        the slow noise share a key, but no pair is in both groups). The light, strongly
+        coupled beads (shell vertices of mass 0.016, gas of 1.3e-3, with shell-fluid
+        gamma = 50 at k = 1/4) have friction rates ~1e4 / tau, so their pairs are inner:
+        only water-water pairs, on beads of mass 1, see the outer step. The list is
+        refreshed before the last inner force evaluation; the inner evaluations before it
+        use the list valid at the step's start (a bead moves less than one step's move
+        in between, and a pair entering r_c carries w ~ 0 there). ``MDState.forces`` is
+        F_s + F_f; ``fast_forces`` carries F_f (restarts stay exact).
         """
         md = state.md
         n = self.substeps
         dtype = md.positions.dtype
         dt = jnp.asarray(params.dt, dtype)
         h = dt / n
-        dpd = self.dpd_at(params, md.step + 1)
+        step = md.step + 1
+        dpd = self.dpd_at(params, step)
         inv_mass = (1.0 / _masses(dpd, self.species, md.positions.shape[0]).astype(dtype)
                     )[:, None]
         shift = integrate.periodic_shift(self.box)
-        fast = self.shell_force(params, md.positions, md.step)
-        velocities = md.velocities + (0.5 * dt) * (md.forces - fast) * inv_mass
 
-        def inner(carry, _):
-            x, v, f, displacement = carry
+        def kick_drift(x, v, f, displacement):
             v = v + (0.5 * h) * f * inv_mass
             delta = h * v
-            x = shift(x, delta)
-            f = self.shell_force(params, x, md.step + 1)
-            v = v + (0.5 * h) * f * inv_mass
-            return (x, v, f, displacement + delta), None
+            return shift(x, delta), v, displacement + delta
 
+        def substep(carry, k):
+            x, v, f, displacement = carry
+            x, v, displacement = kick_drift(x, v, f, displacement)
+            f = self.fast_force(params, x, v, step, state.pairs, md.seed, k)
+            return (x, v + (0.5 * h) * f * inv_mass, f, displacement), None
+
+        velocities = md.velocities + (0.5 * dt) * (md.forces - md.fast_forces) * inv_mass
         (positions, velocities, fast, displacement), _ = jax.lax.scan(
-            inner, (md.positions, velocities, fast, md.displacement), None, length=n)
+            substep, (md.positions, velocities, md.fast_forces, md.displacement),
+            jnp.arange(n - 1, dtype=jnp.int32))
+        # the last inner step, with the list refreshed before its force evaluation; both
+        # forces at x(t + dt) see the velocity before their closing kicks
+        positions, velocities, displacement = kick_drift(positions, velocities, fast,
+                                                         displacement)
         pairs = _neighbors.update(state.pairs, positions, axis_name)
-        slow = self.force(params, positions, velocities, md.step + 1, pairs, md.seed,
-                          shell=False)
-        velocities = velocities + (0.5 * dt) * slow * inv_mass
+        fast = self.fast_force(params, positions, velocities, step, pairs, md.seed, n - 1)
+        slow = self.slow_force(params, positions, velocities, step, pairs, md.seed)
+        velocities = velocities + (0.5 * h) * fast * inv_mass + (0.5 * dt) * slow * inv_mass
         return State(integrate.MDState(positions, velocities, slow + fast, displacement,
-                                       md.step + 1, md.seed), pairs)
+                                       step, md.seed, fast), pairs)
 
     def sample_fn(self, params: Params, state: State):
         """The chunk's sample of ``state`` (`SAMPLES`), or None."""

@@ -42,10 +42,10 @@ def nve():
     return system, x, v
 
 
-def _with_substeps(system, n):
+def _with_substeps(system, n, **options):
     base, params = build(system, sample_every=1)
     sim = Simulator(params.dpd, system.box, system.species, shell=base.shell,
-                    wall_species=base.wall_species, substeps=n)
+                    wall_species=base.wall_species, substeps=n, **options)
     return sim, params
 
 
@@ -64,22 +64,22 @@ def _energy(sim, params, state):
 
 
 def test_one_substep_is_the_single_step_scheme(nve):
-    """With n = 1 the impulse step is S81-S84 at lambda = 1/2 (the DPD force sees the
-    half-kicked velocity, S82's predictor): 20 steps agree to round-off (1e-12
-    relative; the two differ only in the order of the same additions)."""
+    """With n = 1 the impulse step (slow and fast groups evaluated apart, the fast force
+    carried in the state) is S81-S84 at lambda = 1/2 (each force sees the half-kicked
+    velocity, S82's predictor; the noise keys coincide): 20 steps agree to round-off
+    (1e-12 relative; the two differ only in the order of the same additions)."""
     system, x, v = nve
-    sim, params = _with_substeps(system, 1)
-    driver = Driver(sim, 10)
-    start = driver.init(params, x, v, seed=1)
-
-    def run(step):
-        return jax.jit(lambda s: jax.lax.scan(lambda c, _: (step(params, c), None), s,
-                                              None, length=20)[0])(start)
-
-    single = run(sim.step_fn)
-    impulse = run(sim._impulse_step)
-    np.testing.assert_allclose(impulse.velocities, single.velocities, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(impulse.positions, single.positions, rtol=0, atol=1e-12)
+    single, params = _with_substeps(system, 1)
+    impulse, _ = _with_substeps(system, 1, fast_species=("shell", "gas"))
+    assert impulse.n_fast == system.n_vertices + len(system.gas_index)
+    out = []
+    for sim in (single, impulse):
+        start = Driver(sim, 10).init(params, x, v, seed=1)
+        out.append(jax.jit(lambda s, sim=sim: jax.lax.scan(
+            lambda c, _: (sim.step_fn(params, c), None), s, None, length=20)[0])(start))
+    assert out[0].md.fast_forces is None and out[1].md.fast_forces is not None
+    np.testing.assert_allclose(out[1].velocities, out[0].velocities, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(out[1].positions, out[0].positions, rtol=0, atol=1e-12)
 
 
 @pytest.mark.slow

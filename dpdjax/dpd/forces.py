@@ -216,8 +216,13 @@ def dpd_forces(
     step: jax.Array,
     dt: jax.Array,
     noise: str = "gaussian",
+    substep=0,
+    first_from: int = 0,
 ) -> jax.Array:
-    """``[N, 3]`` total DPD force on every bead; arguments as in `pair_terms`.
+    """``[N, 3]`` total DPD force on every bead; arguments as in `pair_terms`, and
+    ``substep`` (keys the noise of an inner step, `dpdjax.dpd.noise.pair_noise`) and
+    ``first_from`` (static: pairs with ``i < first_from`` are skipped, the slow force of
+    a multiple-time-step run whose inner force holds them).
 
     The same Eqs. 1-3 as `pair_terms`, arranged for XLA's CPU backend (issue 12, measured
     at N = 24,000 on 2 cores): positions and velocities are gathered as packed ``[N, 6]``
@@ -252,13 +257,15 @@ def dpd_forces(
     r2 = sep[0] * sep[0] + sep[1] * sep[1] + sep[2] * sep[2]
     mask, inverse_distance, w, w_random, a_ab, gamma, sigma = _pair_weights(
         r2, i, j, n, species, params, dtype)
+    if first_from:
+        mask = mask & (i >= first_from)
     if params.n_species > 1:
         # materialised: fused with the rest, the per-pair tables and kernels are
         # recomputed by each consumer (measured 48 -> 28 ms at N = 24,000, 3 species, k = 1 and 1/4)
         w, w_random, a_ab, gamma, sigma = jax.lax.optimization_barrier(
             (w, w_random, a_ab, gamma, sigma))
     radial_velocity = (sep[0] * diff[3] + sep[1] * diff[4] + sep[2] * diff[5]) * inverse_distance
-    xi = _noise.pair_noise(noise, seed, step, i, j, dtype)
+    xi = _noise.pair_noise(noise, seed, step, i, j, dtype, substep)
     magnitude = (a_ab * w                                                # Eq. 1
                  - gamma * (w_random * w_random) * radial_velocity       # Eq. 2, S80
                  + sigma * w_random * xi * jax.lax.rsqrt(jnp.asarray(dt, dtype)))  # Eq. 3

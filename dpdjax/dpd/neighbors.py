@@ -55,6 +55,7 @@ __all__ = [
     "update",
     "canonical_order",
     "dense_to_pairs",
+    "split_pairs",
     "PairList",
 ]
 
@@ -278,6 +279,10 @@ class PairList:
         builder), or None when ``neighbors.idx`` is already the pair list (``"cells"``:
         then the scan carry holds the pairs once, not twice, measured 0.26 ms per step
         of array copies at N = 24,000).
+      fast: ``[2, P_f]`` the pairs of ``idx`` with ``i < split`` (a bead of the first
+        ``split``, e.g. the shell and gas of a multiple-time-step run, `split_pairs`), in
+        list order, padded with ``N``; refreshed on every rebuild; None when ``split`` is 0.
+      split: (static) the bead count that defines ``fast``; 0 for none.
       idx: (property) ``[2, P]`` int32 pairs ``i < j`` within ``r_c + skin`` at the
         reference positions, padded with ``N``.
     """
@@ -286,6 +291,8 @@ class PairList:
     pair_overflow: jax.Array
     rebuilds: jax.Array
     canonical: jax.Array | None = None
+    fast: jax.Array | None = None
+    split: int = 0
 
     @property
     def idx(self) -> jax.Array:
@@ -305,8 +312,20 @@ class PairList:
 
 
 jax.tree_util.register_dataclass(
-    PairList, data_fields=["neighbors", "pair_overflow", "rebuilds", "canonical"], meta_fields=[]
-)
+    PairList, data_fields=["neighbors", "pair_overflow", "rebuilds", "canonical", "fast"],
+    meta_fields=["split"])
+
+
+def split_pairs(idx: jax.Array, n: int, split: int, capacity: int
+                ) -> tuple[jax.Array, jax.Array]:
+    """The pairs of ``idx`` (``[2, P]``, ``i < j``, padded with ``n``) with ``i < split``,
+    compacted in list order into ``[2, capacity]`` (padded with ``n``), and whether more
+    than ``capacity`` exist. One cumulative sum and one scatter over ``P``."""
+    keep = idx[0] < split
+    slot = jnp.where(keep, jnp.cumsum(keep, dtype=jnp.int32) - 1, capacity)
+    out = jnp.full((2, capacity), n, idx.dtype)
+    out = out.at[:, slot].set(idx, mode="drop", unique_indices=True)
+    return out, jnp.sum(keep, dtype=jnp.int32) > capacity
 
 
 def dense_to_pairs(dense: jax.Array, capacity: int) -> tuple[jax.Array, jax.Array]:
@@ -332,35 +351,70 @@ def _pairs(neighbors, capacity: int | None):
     return canonical_order(neighbors.idx), jnp.zeros((), bool)
 
 
+def _with_fast(pair_list: PairList, rebuilt: jax.Array) -> PairList:
+    """``pair_list`` with its ``fast`` pairs re-derived when ``rebuilt`` (else kept)."""
+    if not pair_list.split:
+        return pair_list
+    n = pair_list.reference_position.shape[0]
+    capacity = pair_list.fast.shape[1]
+    fast, overflow = jax.lax.cond(
+        rebuilt, lambda idx: split_pairs(idx, n, pair_list.split, capacity),
+        lambda idx: (pair_list.fast, jnp.zeros((), bool)), pair_list.idx)
+    return dataclasses.replace(pair_list, fast=fast,
+                               pair_overflow=pair_list.pair_overflow | overflow)
+
+
 def update(pair_list: PairList, positions: jax.Array, axis_name=None) -> PairList:
     """The in-step update (rebuild if a bead moved > skin / 2, counted in ``rebuilds``);
     for jax-md's builder the pairs are re-derived (canonical order) only on steps where
-    jax-md actually rebuilt the list. ``axis_name``: the ``vmap`` axis of an ensemble
-    (``"cells"`` builder: a rebuild runs only when some replica needs one)."""
+    jax-md actually rebuilt the list, and so are the ``fast`` pairs of a split list.
+    ``axis_name``: the ``vmap`` axis of an ensemble (``"cells"`` builder: a rebuild runs
+    only when some replica needs one)."""
     neighbors = pair_list.neighbors
+    keep = dict(fast=pair_list.fast, split=pair_list.split)
     if pair_list.canonical is None:
         new, rebuilt = neighbors.update_fn.and_flag(positions, neighbors, axis_name)
-        return PairList(new, pair_list.pair_overflow, pair_list.rebuilds + rebuilt)
+        return _with_fast(PairList(new, pair_list.pair_overflow, pair_list.rebuilds + rebuilt,
+                                   **keep), rebuilt)
     new = neighbors.update(positions)
     rebuilt = jnp.any(new.reference_position != neighbors.reference_position)
     capacity = pair_list.idx.shape[1]
     idx, overflow = jax.lax.cond(rebuilt, lambda nb: _pairs(nb, capacity),
                                  lambda nb: (pair_list.idx, jnp.zeros((), bool)), new)
-    return PairList(new, pair_list.pair_overflow | overflow, pair_list.rebuilds + rebuilt,
-                    idx)
+    return _with_fast(PairList(new, pair_list.pair_overflow | overflow,
+                               pair_list.rebuilds + rebuilt, idx, **keep), rebuilt)
 
 
 def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
              capacity_multiplier: float = DEFAULT_CAPACITY_MULTIPLIER,
-             capacity: tuple[int, int] | None = None) -> PairList:
+             capacity: tuple[int, ...] | None = None, split: int = 0) -> PairList:
     """A new `PairList` built at ``positions`` (host call).
 
     For the dense format the pair capacity is ``pairs x capacity_multiplier + N x
     extra_capacity``, as jax-md sizes its own sparse lists, rounded up to a multiple of
     `cell_list.PAIR_CAPACITY_QUANTUM`. ``capacity = (cell, pair)`` fixes both buffer
     sizes instead of measuring them (the replicas of an ensemble share one shape;
-    ``"cells"`` builder only).
+    ``"cells"`` builder only), ``(cell, pair, fast)`` also the ``fast`` buffer.
+    ``split``: keep the pairs with ``i < split`` also as the list's ``fast`` pairs, in a
+    buffer of their count x ``capacity_multiplier`` + ``split x extra_capacity``.
     """
+    pair_list = _allocate(fns, positions, extra_capacity, capacity_multiplier,
+                          None if capacity is None else capacity[:2])
+    if not split:
+        return pair_list
+    n = positions.shape[0]
+    if capacity is not None and len(capacity) > 2:
+        fast_capacity = int(capacity[2])
+    else:
+        count = int(np.sum(np.asarray(pair_list.idx[0]) < split))
+        fast_capacity = _cell_list.round_capacity(count * capacity_multiplier
+                                                  + split * extra_capacity)
+    fast, overflow = split_pairs(pair_list.idx, n, split, fast_capacity)
+    return dataclasses.replace(pair_list, fast=fast, split=int(split),
+                               pair_overflow=pair_list.pair_overflow | overflow)
+
+
+def _allocate(fns, positions, extra_capacity, capacity_multiplier, capacity) -> PairList:
     if capacity is None:
         neighbors = fns.allocate(positions, extra_capacity=extra_capacity)
     elif getattr(fns.update, "_dpdjax_cell_list", False):
@@ -383,9 +437,11 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
                     idx)
 
 
-def capacity_of(pair_list: PairList) -> tuple[int, int]:
-    """``(cell_capacity, pair_capacity)`` of a ``"cells"`` list (host ints)."""
-    return int(pair_list.cell_list_capacity), int(pair_list.idx.shape[-1])
+def capacity_of(pair_list: PairList) -> tuple[int, ...]:
+    """``(cell_capacity, pair_capacity)`` of a ``"cells"`` list (host ints), and the
+    ``fast`` capacity third for a split list."""
+    sizes = (int(pair_list.cell_list_capacity), int(pair_list.idx.shape[-1]))
+    return sizes + ((int(pair_list.fast.shape[-1]),) if pair_list.split else ())
 
 
 def reallocate(fns, pair_list: PairList, extra_capacity: int,
@@ -399,4 +455,5 @@ def reallocate(fns, pair_list: PairList, extra_capacity: int,
         slots over the estimate at the reference positions.
       capacity_multiplier: as in `NeighborSettings`.
     """
-    return allocate(fns, pair_list.reference_position, extra_capacity, capacity_multiplier)
+    return allocate(fns, pair_list.reference_position, extra_capacity, capacity_multiplier,
+                    split=pair_list.split)

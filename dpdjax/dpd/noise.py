@@ -40,17 +40,20 @@ __all__ = ["NOISE_KINDS", "pair_bits", "pair_normal", "pair_uniform", "pair_nois
 NOISE_STREAM = np.uint32(0x4450446E)
 
 
-def _step_key(seed: jax.Array, step: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """A Threefry key for one time step: ``threefry((seed, NOISE_STREAM), (step, 0))``."""
+def _step_key(seed: jax.Array, step: jax.Array, substep=0) -> tuple[jax.Array, jax.Array]:
+    """A Threefry key for one time step: ``threefry((seed, NOISE_STREAM), (step,
+    substep))``; ``substep`` 0 is the step's own force, 0 .. n - 1 the inner force
+    evaluations of a multiple-time-step run (`dpdjax.simulate`)."""
     seed = jnp.asarray(seed).astype(jnp.uint32)
     step = jnp.asarray(step).astype(jnp.uint32)
+    substep = jnp.asarray(substep).astype(jnp.uint32)
     # every word is made a function of both seed and step (times zero: the values are
     # unchanged), so that under vmap (replicas with their own seed or step) all four are
     # batched alike: jax 0.12's threefry batching fails on a batched seed beside a
     # constant word
-    zero = seed * np.uint32(0) + step * np.uint32(0)
+    zero = seed * np.uint32(0) + step * np.uint32(0) + substep * np.uint32(0)
     key = (seed + zero, zero + NOISE_STREAM)
-    words = threefry_2x32(key, jnp.stack([step + zero, zero]))
+    words = threefry_2x32(key, jnp.stack([step + zero, substep + zero]))
     return words[0], words[1]
 
 
@@ -74,21 +77,22 @@ def _murmur3(lo, hi, key):
     return h ^ (h >> np.uint32(16))
 
 
-def hash_pair_bits(seed, step, i, j) -> tuple[jax.Array, jax.Array]:
+def hash_pair_bits(seed, step, i, j, substep=0) -> tuple[jax.Array, jax.Array]:
     """Two uint32 words per pair, symmetric in ``(i, j)`` (MurmurHash3, per-step keys)."""
     lo = jnp.minimum(i, j).astype(jnp.uint32)
     hi = jnp.maximum(i, j).astype(jnp.uint32)
-    k0, k1 = _step_key(seed, step)
+    k0, k1 = _step_key(seed, step, substep)
     return _murmur3(lo, hi, k0), _murmur3(lo, hi, k1)
 
 
-def pair_bits(seed, step, i, j) -> tuple[jax.Array, jax.Array]:
+def pair_bits(seed, step, i, j, substep=0) -> tuple[jax.Array, jax.Array]:
     """Two independent uint32 words per pair, symmetric in ``(i, j)`` (Threefry).
 
     Args:
       seed: ``[]`` integer run seed.
       step: ``[]`` integer time-step counter.
       i, j: ``[P]`` integer bead indices (any order; only ``{i, j}`` matters).
+      substep: ``[]`` integer inner-step counter (`_step_key`).
 
     Returns:
       Two ``[P]`` uint32 arrays.
@@ -97,7 +101,7 @@ def pair_bits(seed, step, i, j) -> tuple[jax.Array, jax.Array]:
     hi = jnp.maximum(i, j).astype(jnp.uint32)
     n = lo.shape[0]
     # threefry_2x32 pairs count[k] with count[k + n]: the counter of pair k is (lo, hi).
-    out = threefry_2x32(_step_key(seed, step), jnp.concatenate([lo, hi]))
+    out = threefry_2x32(_step_key(seed, step, substep), jnp.concatenate([lo, hi]))
     return out[:n], out[n:]
 
 
@@ -107,24 +111,24 @@ def _unit_interval(bits: jax.Array, dtype) -> jax.Array:
     return (bits >> (32 - n_bits)).astype(dtype) * (2.0 ** -n_bits)
 
 
-def pair_normal(seed, step, i, j, dtype, bits_fn=pair_bits) -> jax.Array:
+def pair_normal(seed, step, i, j, dtype, bits_fn=pair_bits, substep=0) -> jax.Array:
     """``[P]`` standard normal ``xi_ij = xi_ji`` (Box-Muller on the two words of a pair).
 
     The radius uses ``1 - u`` with ``u`` in ``[0, 1)``, so the logarithm never sees 0; with
     24 (float32) or 32 (float64) random bits the largest ``|xi|`` is 5.8 or 6.7.
     """
-    w0, w1 = bits_fn(seed, step, i, j)
+    w0, w1 = bits_fn(seed, step, i, j, substep)
     radius = jnp.sqrt(-2.0 * jnp.log(1.0 - _unit_interval(w0, dtype)))
     return radius * jnp.cos((2.0 * jnp.pi) * _unit_interval(w1, dtype))
 
 
-def pair_uniform(seed, step, i, j, dtype, bits_fn=pair_bits) -> jax.Array:
+def pair_uniform(seed, step, i, j, dtype, bits_fn=pair_bits, substep=0) -> jax.Array:
     """``[P]`` uniform ``xi_ij = xi_ji`` on ``[-sqrt(3), sqrt(3))``: zero mean, unit variance.
 
     Groot & Warren (1997) note that DPD needs only the first two moments of ``xi``; the
     uniform draw avoids the log and cos of `pair_normal`.
     """
-    w0, _ = bits_fn(seed, step, i, j)
+    w0, _ = bits_fn(seed, step, i, j, substep)
     return math.sqrt(3.0) * (2.0 * _unit_interval(w0, dtype) - 1.0)
 
 
@@ -137,10 +141,11 @@ NOISE_KINDS = {
 }
 
 
-def pair_noise(kind: str, seed, step, i, j, dtype) -> jax.Array:
-    """``[P]`` pair-symmetric unit-variance ``xi_ij`` of noise ``kind`` (`NOISE_KINDS`)."""
+def pair_noise(kind: str, seed, step, i, j, dtype, substep=0) -> jax.Array:
+    """``[P]`` pair-symmetric unit-variance ``xi_ij`` of noise ``kind`` (`NOISE_KINDS`);
+    ``substep`` keys the inner force evaluations of a multiple-time-step step."""
     try:
         draw, bits_fn = NOISE_KINDS[kind]
     except KeyError:
         raise ValueError(f"noise: {kind!r}; allowed: {', '.join(NOISE_KINDS)}") from None
-    return draw(seed, step, i, j, dtype, bits_fn)
+    return draw(seed, step, i, j, dtype, bits_fn, substep)

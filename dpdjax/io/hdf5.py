@@ -376,6 +376,8 @@ def write_checkpoint(path, run, state) -> pathlib.Path:
     """
     path = pathlib.Path(path)
     arrays = {k: np.asarray(getattr(state.md, k)) for k in _STATE_FIELDS}
+    if state.md.fast_forces is not None:          # a multiple-time-step run's inner force
+        arrays["fast_forces"] = np.asarray(state.md.fast_forces)
     if not (np.isfinite(arrays["positions"]).all() and np.isfinite(arrays["velocities"]).all()):
         raise ValueError("checkpoint: refusing to write a non-finite state")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -413,7 +415,8 @@ def _checkpoint_contents(f, path, what, allowed) -> dict:
         raise OutputError(f"{what}: {path} is not a dpdjax checkpoint (format "
                           f"{f.attrs.get('format', 'missing')!r}); allowed: {allowed}")
     text = _check_text(f, _CHECKPOINT_TEXT, path, what, allowed)
-    names = _STATE_FIELDS + ("reference_position",)
+    names = _STATE_FIELDS + ("reference_position",) + (
+        ("fast_forces",) if "fast_forces" in f else ())
     out = {k: _dataset(f, k, path, what, allowed) for k in names}
     out["checksums"] = text and all(f[k].fletcher32 for k in names)
     shape = out["positions"].shape
