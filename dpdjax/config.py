@@ -189,6 +189,9 @@ SCHEMA: dict[str, dict[str, _Field]] = {
         "equilibrate_steps": _f(int, 400, "nonnegative",
                                 "fluid relaxation around the fixed shell before the run"),
         "equilibrate_dt": _f(_NUMBER, 0.005, "positive", "time step of that relaxation"),
+        "stability_check": _f(bool, True, None,
+                              "refuse a dt above the stability bound at the start "
+                              "(dpdjax.step_bounds); false: run and report a blow-up"),
     },
     "output": {
         "path": _f(str, "out/run.h5", None, "HDF5 output file"),

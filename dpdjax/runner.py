@@ -39,6 +39,7 @@ from dpdjax import protocols
 from dpdjax import shell_observables as so
 from dpdjax.driver import BlowUp, ChunkBlowUp, Driver, broadcast, replica
 from dpdjax.simulate import Params, Shell, Simulator, State, cast_params
+from dpdjax.step_bounds import StepBounds, check_step, step_bounds
 from dpdjax.system import System, engine_options, relax_around_fixed_shell
 
 # build and stepping stages with their times (printed by `dpdjax run`)
@@ -162,7 +163,22 @@ class Job:
         state = self.driver.init(self.params, x, v, seed=seed)
         log.info("neighbor list (%d pair slots) and initial forces (%.1f s)",
                  state.pairs.idx.shape[-1], time.perf_counter() - t0)
+        self.check_step(state)
         return state
+
+    def check_step(self, state: State) -> StepBounds:
+        """The `dpdjax.step_bounds.StepBounds` at ``state`` (replica 0), logged; raises
+        ``ValueError`` if ``run.dt`` exceeds them (unless ``run.stability_check`` is
+        false)."""
+        t0 = time.perf_counter()
+        bounds = step_bounds(self.sim, self.replica(self.params, 0),
+                             self.replica(state, 0))
+        self.bounds = bounds
+        log.info("time-step bounds (%.1f s): %s", time.perf_counter() - t0,
+                 bounds.describe(self.dt))
+        if self.config.run["stability_check"]:
+            check_step(bounds, self.dt)
+        return bounds
 
     def replica(self, tree, r: int):
         """Replica ``r`` of a state, samples or params (the tree itself without
@@ -255,7 +271,9 @@ class Job:
         self.driver.stats.extra_capacity = int(c["extra_capacity"])
         pairs = self.driver.allocate(jnp.asarray(c["reference_position"]))
         self._set_leak_capacity(np.asarray(c["positions"]))
-        return State(md, pairs)
+        state = State(md, pairs)
+        self.check_step(state)
+        return state
 
     # ----------------------------------------------------------------- host observables
     def _leaks(self, positions):

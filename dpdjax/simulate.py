@@ -349,10 +349,9 @@ class Simulator:
         return unwrap_shell(positions[: self.n_vertices], self.shell.tree,
                             jnp.asarray(self.box, positions.dtype))
 
-    def shell_force(self, params: Params, positions: jax.Array, step) -> jax.Array:
-        """``[N, 3]`` membrane force ``-grad U`` (S9/S14 + S33, autodiff) plus the loads,
-        on the vertex rows; zero on the fluid rows."""
-        vertices = self.shell_vertices(positions)
+    def _vertex_force(self, params: Params, vertices: jax.Array, step) -> jax.Array:
+        """``[n_v, 3]`` membrane force ``-grad U`` (S9/S14 + S33, autodiff) plus the
+        loads at unwrapped ``vertices``."""
         shell = self.shell
 
         def energy(x):
@@ -361,6 +360,12 @@ class Simulator:
         f = -jax.grad(energy)(vertices)
         for load in params.loads:
             f = f + load.forces(vertices, step)
+        return f
+
+    def shell_force(self, params: Params, positions: jax.Array, step) -> jax.Array:
+        """``[N, 3]`` membrane force ``-grad U`` (S9/S14 + S33, autodiff) plus the loads,
+        on the vertex rows; zero on the fluid rows."""
+        f = self._vertex_force(params, self.shell_vertices(positions), step)
         rest = jnp.zeros((positions.shape[0] - self.n_vertices, 3), positions.dtype)
         return jnp.concatenate([f, rest])
 
@@ -390,21 +395,25 @@ class Simulator:
         return f
 
     def fast_force(self, params: Params, positions, velocities, step, pairs, seed,
-                   substep) -> jax.Array:
+                   substep, unwrapped: bool = False) -> jax.Array:
         """``[N, 3]`` inner force of the multiple-time-step scheme at inner step
         ``substep`` (0 .. n - 1) of outer step ``step``: the shell's own force (membrane
         energy, vertex loads) and every DPD pair with a bead of the fast group (shell
         vertices and gas, ``pairs.fast``), its random force scaled for ``dt / n`` and
-        keyed on ``(seed, step, substep)``."""
+        keyed on ``(seed, step, substep)``. ``unwrapped``: the vertex rows of
+        ``positions`` are already in one piece (inside a step; the pairs take minimum
+        images, so no row needs wrapping)."""
         dtype = positions.dtype
-        f = self.shell_force(params, positions, step)
-        if self.n_fast:
-            h = jnp.asarray(params.dt, dtype) / self.substeps
-            f = f + _forces.dpd_forces(positions, velocities, self.species, pairs.fast,
-                                       self.dpd_at(params, step),
-                                       jnp.asarray(self.box, dtype), seed, step, h,
-                                       self.noise, substep=substep)
-        return f
+        nv = self.n_vertices
+        vertices = positions[:nv] if unwrapped else self.shell_vertices(positions)
+        f_shell = self._vertex_force(params, vertices, step)
+        if not self.n_fast:
+            return jnp.zeros_like(positions).at[:nv].set(f_shell)
+        h = jnp.asarray(params.dt, dtype) / self.substeps
+        f = _forces.dpd_forces(positions, velocities, self.species, pairs.fast,
+                               self.dpd_at(params, step), jnp.asarray(self.box, dtype), seed,
+                               step, h, self.noise, substep=substep)
+        return f.at[:nv].add(f_shell)
 
     def init_fn(self, params: Params, positions, velocities, pairs, seed=0,
                 step=0) -> State:
@@ -483,33 +492,59 @@ class Simulator:
         dpd = self.dpd_at(params, step)
         inv_mass = (1.0 / _masses(dpd, self.species, md.positions.shape[0]).astype(dtype)
                     )[:, None]
-        shift = integrate.periodic_shift(self.box)
+        box = jnp.asarray(self.box, dtype)
+        nv = self.n_vertices
 
         def kick_drift(x, v, f, displacement):
             v = v + (0.5 * h) * f * inv_mass
             delta = h * v
-            return shift(x, delta), v, displacement + delta
+            return x + delta, v, displacement + delta
 
         def substep(carry, k):
             x, v, f, displacement = carry
             x, v, displacement = kick_drift(x, v, f, displacement)
-            f = self.fast_force(params, x, v, step, state.pairs, md.seed, k)
+            f = self.fast_force(params, x, v, step, state.pairs, md.seed, k, unwrapped=True)
             return (x, v + (0.5 * h) * f * inv_mass, f, displacement), None
 
+        # inside the step the vertices stay in one piece and no bead is wrapped (the
+        # membrane needs no unwrap per inner step); wrapped again at the end
+        positions = md.positions.at[:nv].set(self.shell_vertices(md.positions))
         velocities = md.velocities + (0.5 * dt) * (md.forces - md.fast_forces) * inv_mass
         (positions, velocities, fast, displacement), _ = jax.lax.scan(
-            substep, (md.positions, velocities, md.fast_forces, md.displacement),
+            substep, (positions, velocities, md.fast_forces, md.displacement),
             jnp.arange(n - 1, dtype=jnp.int32))
         # the last inner step, with the list refreshed before its force evaluation; both
         # forces at x(t + dt) see the velocity before their closing kicks
         positions, velocities, displacement = kick_drift(positions, velocities, fast,
                                                          displacement)
+        positions = jnp.mod(positions, box)
         pairs = _neighbors.update(state.pairs, positions, axis_name)
         fast = self.fast_force(params, positions, velocities, step, pairs, md.seed, n - 1)
         slow = self.slow_force(params, positions, velocities, step, pairs, md.seed)
         velocities = velocities + (0.5 * h) * fast * inv_mass + (0.5 * dt) * slow * inv_mass
         return State(integrate.MDState(positions, velocities, slow + fast, displacement,
                                        step, md.seed, fast), pairs)
+
+    def energy(self, params: Params, state: State) -> jax.Array:
+        """Total energy: kinetic + DPD conservative (``a r_c w^2 / 2`` per pair, the
+        potential of Eq. 1 with S79) + membrane; conserved without the thermostat (gamma =
+        0) and without loads."""
+        md = state.md
+        dpd = self.dpd_at(params, md.step)
+        x = md.positions
+        m = _masses(dpd, self.species, x.shape[0]).astype(x.dtype)
+        kinetic = 0.5 * jnp.sum(m[:, None] * md.velocities ** 2)
+        t = _forces.pair_terms(x, md.velocities, self.species, state.pairs.idx, dpd,
+                               jnp.asarray(self.box, x.dtype), md.seed, md.step,
+                               params.dt, self.noise)
+        r = jnp.where(t.mask, 1.0 / t.inverse_distance, 1.0)
+        w = 1.0 - r / self.cutoff
+        pair = jnp.sum(jnp.where(t.mask, 0.5 * self.cutoff * t.conservative * w, 0.0))
+        if self.shell is None:
+            return kinetic + pair
+        membrane = mb.membrane_energy(self.shell_vertices(x), params.reference,
+                                      params.membrane, self.shell.model)
+        return kinetic + pair + membrane
 
     def sample_fn(self, params: Params, state: State):
         """The chunk's sample of ``state`` (`SAMPLES`), or None."""

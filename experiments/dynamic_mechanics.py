@@ -127,6 +127,41 @@ PLANS = {
 }
 CASES = {"emb": "dynamic_emb.toml", "emb_soft": "dynamic_emb_soft.toml",
          "gv": "dynamic_gv.toml", "gv_quick": "dynamic_gv_quick.toml"}
+
+
+def with_integrator(base, plan: Plan, integrator: str | None):
+    """``(config, plan)`` at another ``"dt:n"`` (outer step, substeps; `dpdjax.simulate`),
+    the plan's physical times kept: every step count, the chunk and the sample interval
+    divided by ``dt / config dt`` (which must divide each of them)."""
+    if not integrator:
+        return base, plan
+    dt_text, _, n = integrator.partition(":")
+    dt, n = float(dt_text), int(n or 1)
+    ratio = dt / base.run["dt"]
+    factor = round(1.0 / ratio) if ratio < 1 else round(ratio)
+
+    def scale(steps):
+        new = steps * factor if ratio < 1 else steps / factor
+        if abs(new - round(new)) > 1e-9 or round(new) < 1:
+            raise ValueError(f"--integrator: {integrator} turns {steps} steps into {new}; "
+                             "allowed: an outer step whose ratio to the config's divides "
+                             "every step count of the plan")
+        return int(round(new))
+
+    plan = Plan(*(scale(getattr(plan, f.name)) for f in dataclasses.fields(Plan)))
+    run = base.run
+    sample_every = (run["sample_every"] * factor if ratio < 1 else
+                    max(1, run["sample_every"] // factor))    # the finest that divides
+    config = base.replace_run(dt=dt, substeps=n, chunk_steps=scale(run["chunk_steps"]),
+                              sample_every=sample_every)
+    return config, plan
+
+
+def _integrator_of(config) -> dict:
+    """The ``[run]`` values `with_integrator` sets (re-applied to a re-parsed config)."""
+    return {k: config.run[k] for k in ("dt", "substeps", "chunk_steps", "sample_every")}
+
+
 # A frame interval that no run reaches: frames only where a case asks for them.
 _NEVER = 10**9
 
@@ -185,6 +220,7 @@ def run_stages(base, stages, work: pathlib.Path, frame_fn=None, log=print):
     system, records = None, []
     for label, load, steps, skip in stages:
         config = parse_config(base.source + load, base=CONFIGS).replace_run(
+            **_integrator_of(base),
             steps=steps, leak_every=chunk * (_NEVER // chunk),
             checkpoint_every=chunk * (_NEVER // chunk),
             frame_every=chunk if frame_fn else chunk * (_NEVER // chunk))
@@ -274,10 +310,11 @@ def _membrane_params(shell) -> MembraneParams:
     return MembraneParams(*(float(v) for v in shell.params))
 
 
-def emb_compression(case: str, work: pathlib.Path, log=print) -> dict:
-    """a_ww staircase (S4.4) on an EMB; dV/V vs dp against S71 and the quasi-static solver."""
-    base = load_config(CONFIGS / CASES[case])
-    plan = PLANS[case]
+def emb_compression(case: str, work: pathlib.Path, log=print, integrator=None) -> dict:
+    """a_ww staircase (S4.4) on an EMB; dV/V vs dp against S71 and the quasi-static solver.
+    ``integrator``: ``"dt:n"`` instead of the config's step (`with_integrator`)."""
+    base, plan = with_integrator(load_config(CONFIGS / CASES[case]), PLANS[case],
+                                 integrator)
     dt = base.run["dt"]
     stages, previous = [], EMB_LEVELS[0]
     t_now = 0
@@ -370,6 +407,7 @@ def emb_compression(case: str, work: pathlib.Path, log=print) -> dict:
     measured = plan.measure * len(levels)
     out = {
         "config": str(CONFIGS / CASES[case]), "plan": dataclasses.asdict(plan), "dt": dt,
+        "substeps": base.run["substeps"],
         "box": list(base.system["box"]), "beads": system.counts(),
         "vertices": mesh.n_vertices, "params": params._asdict(), "V0": v0, "A0": a0,
         "R_eff": r_eff, "levels": levels,
@@ -482,10 +520,11 @@ def _gv_groups(mesh):
             np.asarray(mesh.groups["tips"]))
 
 
-def gv_stretching(case: str, strains=GV_STRAINS, log=print) -> dict:
-    """Smooth tweezers-force staircase on the GV in one run; E_l (S74), nu_lt (S75)."""
-    base = load_config(CONFIGS / CASES[case])
-    plan = PLANS[case]
+def gv_stretching(case: str, strains=GV_STRAINS, log=print, integrator=None) -> dict:
+    """Smooth tweezers-force staircase on the GV in one run; E_l (S74), nu_lt (S75).
+    ``integrator``: ``"dt:n"`` instead of the config's step (`with_integrator`)."""
+    base, plan = with_integrator(load_config(CONFIGS / CASES[case]), PLANS[case],
+                                 integrator)
     dt = base.run["dt"]
     chunk = base.run["chunk_steps"]
     shell_cfg = base.shell
@@ -507,6 +546,7 @@ def gv_stretching(case: str, strains=GV_STRAINS, log=print) -> dict:
             f"force = {forces[-1]!r}\ngroups = [\"cap_bottom\", \"cap_top\"]\n")
     never = chunk * (_NEVER // chunk)
     config = parse_config(base.source + load, base=CONFIGS).replace_run(
+        **_integrator_of(base),
         steps=total, leak_every=never, checkpoint_every=never, frame_every=chunk)
     t0 = time.perf_counter()
     system, x, v = build_system(config)
@@ -612,6 +652,7 @@ def gv_stretching(case: str, strains=GV_STRAINS, log=print) -> dict:
     head = levels[-1]                 # the largest force: ~1 % strain
     out = {
         "config": str(CONFIGS / CASES[case]), "plan": dataclasses.asdict(plan), "dt": dt,
+        "substeps": base.run["substeps"],
         "box": list(base.system["box"]), "beads": system.counts(),
         "vertices": mesh.n_vertices, "middle_vertices": len(middle),
         "edge_length": shell_cfg["edge_length"], "params": params._asdict(),
@@ -734,7 +775,7 @@ def _plot(path: pathlib.Path, res: dict) -> None:
 
 
 def run(parts=("emb", "emb_soft", "gv"), quick: bool = False, out_dir=None,
-        plot: bool = True, log=print) -> dict:
+        plot: bool = True, log=print, integrators=None) -> dict:
     out = pathlib.Path(out_dir or ("out/dynamic_mechanics/quick" if quick
                                    else "out/dynamic_mechanics"))
     out.mkdir(parents=True, exist_ok=True)
@@ -742,14 +783,16 @@ def run(parts=("emb", "emb_soft", "gv"), quick: bool = False, out_dir=None,
     res = {"quick": quick, "device": str(jax.devices()[0])}
     if quick:
         log("gv (quick)")
-        res["gv"] = gv_stretching("gv_quick", strains=GV_STRAINS[-1:], log=log)
+        res["gv"] = gv_stretching("gv_quick", strains=GV_STRAINS[-1:], log=log,
+                                  integrator=(integrators or {}).get("gv"))
     else:
         for part in parts:
             log(part)
+            integrator = (integrators or {}).get(part)
             if part == "gv":
-                res["gv"] = gv_stretching("gv", log=log)
+                res["gv"] = gv_stretching("gv", log=log, integrator=integrator)
             else:
-                res[part] = emb_compression(part, out, log=log)
+                res[part] = emb_compression(part, out, log=log, integrator=integrator)
     res["wall_s"] = time.perf_counter() - t0
     path = out / "dynamic_mechanics.json"
     if not quick and path.exists():
@@ -774,12 +817,16 @@ def main(argv=None) -> dict:
     parser.add_argument("--parts", default="emb,emb_soft,gv")
     parser.add_argument("--out", default=None, help="output folder (default "
                         "out/dynamic_mechanics, --quick: out/dynamic_mechanics/quick)")
+    parser.add_argument("--integrator", action="append", default=[],
+                        metavar="PART=DT:N", help="outer step and substeps of a part "
+                        "instead of its config's (e.g. emb=2e-3:20), times kept")
     args = parser.parse_args(argv)
+    integrators = dict(item.split("=", 1) for item in args.integrator)
     parts = tuple(p for p in args.parts.split(",") if p)
     unknown = set(parts) - {"emb", "emb_soft", "gv"}
     if unknown:
         parser.error(f"--parts: unknown {sorted(unknown)}; allowed: emb, emb_soft, gv")
-    return run(parts, args.quick, args.out)
+    return run(parts, args.quick, args.out, integrators=integrators)
 
 
 if __name__ == "__main__":

@@ -4,9 +4,11 @@ the shell's own force at dt / n inside each DPD step.
 Same small coupled system as tests/test_simulate.py (Table S3 shell on a level-2
 icosphere of radius 2 r_c, gas inside, water outside, 934 beads, float64). What is
 validated here: the scheme's algebra (n = 1 is S81-S84), energy conservation without
-the thermostat at a ten times longer outer step, exact chunking, and the config. The
-coupled-run validation of issue 14 (temperatures per species, breathing spectrum, S71
-slope, leaks over long runs, the stability bound) is not done yet.
+the thermostat at a ten times longer outer step, exact chunking and checkpoint restart,
+the stability bound (`dpdjax.step_bounds`) and the config. The coupled-run validation
+(temperatures per species, volume fluctuations, S71 slope, GV E_l, leaks over long
+runs, speed) is in experiments/multiple_time_step.py, bench_multiple_time_step.py and
+dynamic_mechanics.py --integrator.
 """
 
 
@@ -17,7 +19,6 @@ import pytest
 
 from dpdjax import membrane as mb
 from dpdjax.config import ConfigError, parse_config
-from dpdjax.dpd.forces import pair_terms
 from dpdjax.driver import Driver
 from dpdjax.runner import build
 from dpdjax.simulate import Simulator
@@ -47,20 +48,6 @@ def _with_substeps(system, n, **options):
     sim = Simulator(params.dpd, system.box, system.species, shell=base.shell,
                     wall_species=base.wall_species, substeps=n, **options)
     return sim, params
-
-
-def _energy(sim, params, state):
-    """Kinetic + DPD conservative (a w^2 / 2 per pair) + membrane energy."""
-    md = state.md
-    m = params.dpd.mass[sim.species]
-    kinetic = 0.5 * jnp.sum(m[:, None] * md.velocities ** 2)
-    t = pair_terms(md.positions, md.velocities, sim.species, state.pairs.idx, params.dpd,
-                   jnp.asarray(sim.box), md.seed, md.step, params.dt)
-    r = jnp.where(t.mask, 1.0 / t.inverse_distance, 1.0)
-    pair = jnp.sum(jnp.where(t.mask, 0.5 * t.conservative * (1.0 - r), 0.0))
-    vertices = sim.shell_vertices(md.positions)
-    return kinetic + pair + mb.membrane_energy(vertices, params.reference, params.membrane,
-                                               sim.shell.model)
 
 
 def test_one_substep_is_the_single_step_scheme(nve):
@@ -96,8 +83,8 @@ def test_ten_substeps_conserve_energy_at_ten_times_the_step(nve):
         params = params.replace(dt=jnp.asarray(dt))
         driver = Driver(sim, 10)
         state = driver.init(params, x, v, seed=1)
-        e0 = float(_energy(sim, params, state))
-        energy = jax.jit(lambda s, sim=sim, params=params: _energy(sim, params, s))
+        energy = jax.jit(lambda s, sim=sim, params=params: sim.energy(params, s))
+        e0 = float(energy(state))
         worst = 0.0
         for _ in range(int(round(0.05 / dt)) // 10):
             state, _ = driver.run(params, state, 10)
@@ -129,3 +116,66 @@ def test_substeps_config():
         parse_config(water + "substeps = 0\n")
     config = parse_config(SMALL.replace("\ndt = 1e-4\n", "\ndt = 1e-3\nsubsteps = 10\n"))
     assert config.run["substeps"] == 10
+
+
+def test_bounds_against_dense_eigenvalues_and_a_two_bead_friction(nve):
+    """The shell's omega_max by Lanczos on Hessian-vector products equals the dense
+    eigenvalue of M^-1/2 H M^-1/2 (162 vertices) to 1e-6 (the Lanczos tolerance is
+    1e-4 on a well separated top eigenvalue: measured agreement ~1e-10); and for two
+    beads at distance r the friction rate is gamma w^(2k) (1/m_i + 1/m_j) exactly."""
+    from dpdjax import step_bounds as sb
+
+    system, x, v = nve
+    sim, params = _with_substeps(system, 1)
+    state = Driver(sim, 10).init(params, x, v, seed=1)
+    vertices = sim.shell_vertices(state.md.positions)
+    mass = np.asarray(params.dpd.mass)[system.species[: sim.n_vertices]]
+
+    def energy(y):
+        return mb.membrane_energy(y, params.reference, params.membrane, sim.shell.model)
+
+    hessian = np.asarray(jax.hessian(energy)(vertices)).reshape(vertices.size, -1)
+    scale = np.repeat(1.0 / np.sqrt(mass), 3)
+    dense = np.sqrt(np.linalg.eigvalsh(scale[:, None] * hessian * scale[None, :])[-1])
+    lanczos = sb._omega_shell(sim, params, vertices, mass)
+    assert abs(lanczos / dense - 1) < 1e-6, (lanczos, dense)
+
+    dpd = params.dpd
+    pair = np.array([[0], [1]])
+    two = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0]])
+    species = np.array([dpd.index("shell"), dpd.index("water")])
+    m = np.asarray(dpd.mass)[species]
+    friction, stiffness = sb._largest_pair_rates(two, species, pair, dpd, np.full(3, 10.0),
+                                                 m, np.ones(1, bool))
+    gamma = float(np.asarray(dpd.dissipative)[species[0], species[1]])
+    k = float(dpd.pair_kernel_powers()[species[0], species[1]])
+    a = float(np.asarray(dpd.conservative)[species[0], species[1]])
+    inv = 1 / m[0] + 1 / m[1]
+    assert friction == pytest.approx(gamma * 0.4 ** (2 * k) * inv, rel=1e-12)
+    assert stiffness == pytest.approx(np.sqrt(a / dpd.cutoff * inv), rel=1e-12)
+
+
+def test_a_step_above_the_bound_is_refused_in_one_line(tmp_path, capsys):
+    """`dpdjax run` at 20x the Table S2 step (level-3 shell: omega_max 6.7e3 / tau, so
+    omega dt = 13) stops before the first step with exit 2 and one line that names the
+    bound and a number of substeps that meets it; with those substeps it starts."""
+    from dpdjax.cli import main
+
+    text = SMALL.replace("\ndt = 1e-4\n", "\ndt = 2e-3\n").replace(
+        'path = "out/small_emb.h5"', f'path = "{tmp_path / "e.h5"}"')
+    assert "dt = 2e-3" in text and str(tmp_path) in text
+    config = tmp_path / "e.toml"
+    config.write_text(text)
+    assert main(["run", str(config), "--quiet", "--steps", "100"]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("error: run.dt: 0.002 with 1 substep(s) exceeds the "
+                               "stability bound (shell omega_max 6.6"), lines[0]
+    assert "allowed: run.dt / run.substeps <= 0.000301" in lines[0], lines[0]
+    system, x, v = build_system(parse_config(text.replace("\ndt = 2e-3\n",
+                                                          "\ndt = 2e-3\nsubsteps = 10\n")))
+    from dpdjax.runner import Job
+
+    job = Job(system)
+    job.start(x, v)
+    assert job.bounds.inner > 2e-4 and job.bounds.outer > 2e-3

@@ -22,6 +22,7 @@ box = [5.0, 5.0, 5.0]
 [run]
 steps = 200
 dt = {dt}
+stability_check = false
 chunk_steps = 50
 sample_every = 25
 frame_every = 50
@@ -40,6 +41,7 @@ level = 3
 [run]
 steps = 200
 dt = {dt}
+stability_check = {check}
 equilibrate_steps = 0
 chunk_steps = 50
 sample_every = 25
@@ -83,7 +85,7 @@ def test_shell_blowup_at_large_dt_is_reported_not_reallocated(tmp_path, capsys, 
     # 120 s bounds build + compile + the replay that names the beads on this machine
     out = tmp_path / "e.h5"
     config = tmp_path / "e.toml"
-    config.write_text(EMB.format(dt=dt, out=out))
+    config.write_text(EMB.format(dt=dt, out=out, check="false"))
     t0 = time.perf_counter()
     assert main(["run", str(config), "--quiet"]) == 3
     assert time.perf_counter() - t0 < 120
