@@ -395,25 +395,27 @@ class Simulator:
         return f
 
     def fast_force(self, params: Params, positions, velocities, step, pairs, seed,
-                   substep, unwrapped: bool = False) -> jax.Array:
+                   substep) -> jax.Array:
         """``[N, 3]`` inner force of the multiple-time-step scheme at inner step
         ``substep`` (0 .. n - 1) of outer step ``step``: the shell's own force (membrane
         energy, vertex loads) and every DPD pair with a bead of the fast group (shell
         vertices and gas, ``pairs.fast``), its random force scaled for ``dt / n`` and
-        keyed on ``(seed, step, substep)``. ``unwrapped``: the vertex rows of
-        ``positions`` are already in one piece (inside a step; the pairs take minimum
-        images, so no row needs wrapping)."""
-        dtype = positions.dtype
-        nv = self.n_vertices
-        vertices = positions[:nv] if unwrapped else self.shell_vertices(positions)
-        f_shell = self._vertex_force(params, vertices, step)
-        if not self.n_fast:
-            return jnp.zeros_like(positions).at[:nv].set(f_shell)
+        keyed on ``(seed, step, substep)``."""
+        species = self.species
+        return self._fast_rows(params, positions, velocities, species, pairs.fast.pairs,
+                               pairs.fast.pairs, self.shell_vertices(positions), step,
+                               seed, substep)
+
+    def _fast_rows(self, params, x, v, species, pair_rows, pair_ids, vertices, step, seed,
+                   substep):
+        """The fast force on the rows of ``x`` (all beads, or the active rows of a step
+        with ``pair_rows`` indexing them); the noise keyed on the bead ids ``pair_ids``."""
+        dtype = x.dtype
         h = jnp.asarray(params.dt, dtype) / self.substeps
-        f = _forces.dpd_forces(positions, velocities, self.species, pairs.fast,
-                               self.dpd_at(params, step), jnp.asarray(self.box, dtype), seed,
-                               step, h, self.noise, substep=substep)
-        return f.at[:nv].add(f_shell)
+        f = _forces.dpd_forces(x, v, species, pair_rows, self.dpd_at(params, step),
+                               jnp.asarray(self.box, dtype), seed, step, h, self.noise,
+                               substep=substep, noise_pairs=pair_ids)
+        return f.at[: self.n_vertices].add(self._vertex_force(params, vertices, step))
 
     def init_fn(self, params: Params, positions, velocities, pairs, seed=0,
                 step=0) -> State:
@@ -494,30 +496,44 @@ class Simulator:
                     )[:, None]
         box = jnp.asarray(self.box, dtype)
         nv = self.n_vertices
+        fast_pairs = state.pairs.fast
+        active = fast_pairs.active            # [M]: fast beads, then their partners
+
+        def rows(a):
+            return a.at[active].get(mode="clip")   # padded slots repeat a row, unused
+
+        inv_mass_a = rows(inv_mass)
+        species_a = rows(self.species)
 
         def kick_drift(x, v, f, displacement):
-            v = v + (0.5 * h) * f * inv_mass
+            v = v + (0.5 * h) * f * inv_mass_a
             delta = h * v
             return x + delta, v, displacement + delta
 
         def substep(carry, k):
             x, v, f, displacement = carry
             x, v, displacement = kick_drift(x, v, f, displacement)
-            f = self.fast_force(params, x, v, step, state.pairs, md.seed, k, unwrapped=True)
-            return (x, v + (0.5 * h) * f * inv_mass, f, displacement), None
+            f = self._fast_rows(params, x, v, species_a, fast_pairs.local, fast_pairs.pairs,
+                                x[:nv], step, md.seed, k)
+            return (x, v + (0.5 * h) * f * inv_mass_a, f, displacement), None
 
-        # inside the step the vertices stay in one piece and no bead is wrapped (the
-        # membrane needs no unwrap per inner step); wrapped again at the end
-        positions = md.positions.at[:nv].set(self.shell_vertices(md.positions))
+        # The inner steps run on the M active rows only (every other bead feels no fast
+        # force and just drifts, dt v at the end); inside the step the vertices stay in
+        # one piece (no unwrap per inner step) and no row is wrapped.
         velocities = md.velocities + (0.5 * dt) * (md.forces - md.fast_forces) * inv_mass
-        (positions, velocities, fast, displacement), _ = jax.lax.scan(
-            substep, (positions, velocities, md.fast_forces, md.displacement),
-            jnp.arange(n - 1, dtype=jnp.int32))
+        x_a = rows(md.positions).at[:nv].set(self.shell_vertices(md.positions))
+        carry = (x_a, rows(velocities), rows(md.fast_forces), rows(md.displacement))
+        carry, _ = jax.lax.scan(substep, carry, jnp.arange(n - 1, dtype=jnp.int32))
         # the last inner step, with the list refreshed before its force evaluation; both
         # forces at x(t + dt) see the velocity before their closing kicks
-        positions, velocities, displacement = kick_drift(positions, velocities, fast,
-                                                         displacement)
-        positions = jnp.mod(positions, box)
+        x_a, v_a, d_a = kick_drift(*carry)
+
+        def merge(whole, part):
+            return whole.at[active].set(part, mode="drop")
+
+        positions = jnp.mod(merge(md.positions + dt * velocities, x_a), box)
+        displacement = merge(md.displacement + dt * velocities, d_a)
+        velocities = merge(velocities, v_a)
         pairs = _neighbors.update(state.pairs, positions, axis_name)
         fast = self.fast_force(params, positions, velocities, step, pairs, md.seed, n - 1)
         slow = self.slow_force(params, positions, velocities, step, pairs, md.seed)

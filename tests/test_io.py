@@ -68,6 +68,31 @@ def test_restart_is_bit_identical(coupled, tmp_path):
     assert int(resumed.state.step) == 100
 
 
+def test_multiple_time_step_restart_is_bit_identical(tmp_path):
+    """The same with the impulse scheme (dt 1e-3, 10 substeps): the checkpoint carries the
+    inner force (velocity-dependent and stochastic, so not recomputable), and a
+    checkpoint of one integrator is refused by the other."""
+    from dpdjax.runner import Job
+
+    text = CONFIG.replace("\ndt = 1e-4\n", "\ndt = 1e-3\nsubsteps = 10\n")
+    system, x, v = build_system(parse_config(text))
+    job = Job(system)
+    state0 = job.start(x, v)
+    straight = job.advance(state0, 100)
+    first = job.advance(state0, 50)
+    path = io.write_checkpoint(tmp_path / "m.ckpt.h5", job, first.state)
+    saved = io.read_checkpoint(path)
+    assert saved["fast_forces"].shape == saved["forces"].shape
+    resumed = job.advance(job.restore(saved), 50)
+    for field in ("positions", "velocities", "forces", "fast_forces", "displacement"):
+        a = np.asarray(getattr(straight.state.md, field))
+        b = np.asarray(getattr(resumed.state.md, field))
+        assert np.array_equal(a, b), field
+    single, _, _ = build_system(parse_config(CONFIG))
+    with pytest.raises(ValueError, match="restart: the checkpoint was written with substeps"):
+        Job(single).restore(saved)
+
+
 def test_trajectory_file_and_xdmf(coupled, tmp_path):
     job, state = coupled
     out = tmp_path / "t.h5"

@@ -218,11 +218,14 @@ def dpd_forces(
     noise: str = "gaussian",
     substep=0,
     first_from: int = 0,
+    noise_pairs: jax.Array | None = None,
 ) -> jax.Array:
     """``[N, 3]`` total DPD force on every bead; arguments as in `pair_terms`, and
-    ``substep`` (keys the noise of an inner step, `dpdjax.dpd.noise.pair_noise`) and
+    ``substep`` (keys the noise of an inner step, `dpdjax.dpd.noise.pair_noise`),
     ``first_from`` (static: pairs with ``i < first_from`` are skipped, the slow force of
-    a multiple-time-step run whose inner force holds them).
+    a multiple-time-step run whose inner force holds them) and ``noise_pairs`` (the
+    ``[2, P]`` bead ids that key the noise when ``pairs`` index a subset of the beads;
+    default ``pairs``).
 
     The same Eqs. 1-3 as `pair_terms`, arranged for XLA's CPU backend (issue 12, measured
     at N = 24,000 on 2 cores): positions and velocities are gathered as packed ``[N, 6]``
@@ -265,7 +268,8 @@ def dpd_forces(
         w, w_random, a_ab, gamma, sigma = jax.lax.optimization_barrier(
             (w, w_random, a_ab, gamma, sigma))
     radial_velocity = (sep[0] * diff[3] + sep[1] * diff[4] + sep[2] * diff[5]) * inverse_distance
-    xi = _noise.pair_noise(noise, seed, step, i, j, dtype, substep)
+    keys = pairs if noise_pairs is None else noise_pairs
+    xi = _noise.pair_noise(noise, seed, step, keys[0], keys[1], dtype, substep)
     magnitude = (a_ab * w                                                # Eq. 1
                  - gamma * (w_random * w_random) * radial_velocity       # Eq. 2, S80
                  + sigma * w_random * xi * jax.lax.rsqrt(jnp.asarray(dt, dtype)))  # Eq. 3

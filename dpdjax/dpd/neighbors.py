@@ -56,6 +56,7 @@ __all__ = [
     "canonical_order",
     "dense_to_pairs",
     "split_pairs",
+    "FastPairs",
     "PairList",
 ]
 
@@ -279,9 +280,9 @@ class PairList:
         builder), or None when ``neighbors.idx`` is already the pair list (``"cells"``:
         then the scan carry holds the pairs once, not twice, measured 0.26 ms per step
         of array copies at N = 24,000).
-      fast: ``[2, P_f]`` the pairs of ``idx`` with ``i < split`` (a bead of the first
-        ``split``, e.g. the shell and gas of a multiple-time-step run, `split_pairs`), in
-        list order, padded with ``N``; refreshed on every rebuild; None when ``split`` is 0.
+      fast: `FastPairs` of the pairs with a bead below ``split`` (e.g. the shell and
+        gas of a multiple-time-step run), refreshed on every rebuild; None when
+        ``split`` is 0.
       split: (static) the bead count that defines ``fast``; 0 for none.
       idx: (property) ``[2, P]`` int32 pairs ``i < j`` within ``r_c + skin`` at the
         reference positions, padded with ``N``.
@@ -291,7 +292,7 @@ class PairList:
     pair_overflow: jax.Array
     rebuilds: jax.Array
     canonical: jax.Array | None = None
-    fast: jax.Array | None = None
+    fast: "FastPairs | None" = None
     split: int = 0
 
     @property
@@ -316,16 +317,52 @@ jax.tree_util.register_dataclass(
     meta_fields=["split"])
 
 
-def split_pairs(idx: jax.Array, n: int, split: int, capacity: int
-                ) -> tuple[jax.Array, jax.Array]:
-    """The pairs of ``idx`` (``[2, P]``, ``i < j``, padded with ``n``) with ``i < split``,
-    compacted in list order into ``[2, capacity]`` (padded with ``n``), and whether more
-    than ``capacity`` exist. One cumulative sum and one scatter over ``P``."""
+@dataclasses.dataclass(frozen=True)
+class FastPairs:
+    """The pairs of a list with a bead ``i < split``, and the beads they touch.
+
+    Attributes:
+      pairs: ``[2, P_f]`` those pairs in list order (global ids, ``i < j``), padded with
+        ``N``.
+      active: ``[M]`` the beads they touch: ``0 .. split - 1``, then the other partners in
+        increasing order, padded with ``N`` (``M = split + partner capacity``).
+      local: ``[2, P_f]`` ``pairs`` as positions in ``active``, padded with ``M``: the
+        inner loop of a multiple-time-step step runs on the ``M`` active rows only.
+    """
+
+    pairs: jax.Array
+    active: jax.Array
+    local: jax.Array
+
+
+jax.tree_util.register_dataclass(FastPairs, data_fields=["pairs", "active", "local"],
+                                 meta_fields=[])
+
+
+def split_pairs(idx: jax.Array, n: int, split: int, capacity: int,
+                partner_capacity: int) -> tuple[FastPairs, jax.Array]:
+    """The `FastPairs` of ``idx`` (``[2, P]``, ``i < j``, padded with ``n``): the pairs
+    with ``i < split`` compacted in list order into ``capacity`` slots, their partners
+    ``j >= split`` into ``partner_capacity``; and whether either overflowed. Cumulative
+    sums and scatters over ``P`` and ``N``."""
     keep = idx[0] < split
     slot = jnp.where(keep, jnp.cumsum(keep, dtype=jnp.int32) - 1, capacity)
-    out = jnp.full((2, capacity), n, idx.dtype)
-    out = out.at[:, slot].set(idx, mode="drop", unique_indices=True)
-    return out, jnp.sum(keep, dtype=jnp.int32) > capacity
+    pairs = jnp.full((2, capacity), n, idx.dtype).at[:, slot].set(
+        idx, mode="drop")
+    touched = jnp.zeros(n + 1, bool).at[pairs[1]].set(True)[:n]
+    touched = touched & (jnp.arange(n) >= split)
+    rank = jnp.cumsum(touched, dtype=jnp.int32) - 1
+    partners = jnp.full(partner_capacity, n, idx.dtype).at[
+        jnp.where(touched, rank, partner_capacity)].set(
+        jnp.arange(n, dtype=idx.dtype), mode="drop")
+    m = split + partner_capacity
+    active = jnp.concatenate([jnp.arange(split, dtype=idx.dtype), partners])
+    position = jnp.full(n + 1, m, idx.dtype).at[active].set(
+        jnp.arange(m, dtype=idx.dtype), mode="drop")
+    position = position.at[n].set(m)
+    overflow = (jnp.sum(keep, dtype=jnp.int32) > capacity) | (
+        jnp.sum(touched, dtype=jnp.int32) > partner_capacity)
+    return FastPairs(pairs, active, position[pairs]), overflow
 
 
 def dense_to_pairs(dense: jax.Array, capacity: int) -> tuple[jax.Array, jax.Array]:
@@ -356,12 +393,17 @@ def _with_fast(pair_list: PairList, rebuilt: jax.Array) -> PairList:
     if not pair_list.split:
         return pair_list
     n = pair_list.reference_position.shape[0]
-    capacity = pair_list.fast.shape[1]
+    sizes = _fast_capacity(pair_list)
     fast, overflow = jax.lax.cond(
-        rebuilt, lambda idx: split_pairs(idx, n, pair_list.split, capacity),
+        rebuilt, lambda idx: split_pairs(idx, n, pair_list.split, *sizes),
         lambda idx: (pair_list.fast, jnp.zeros((), bool)), pair_list.idx)
     return dataclasses.replace(pair_list, fast=fast,
                                pair_overflow=pair_list.pair_overflow | overflow)
+
+
+def _fast_capacity(pair_list: PairList) -> tuple[int, int]:
+    fast = pair_list.fast
+    return fast.pairs.shape[1], fast.active.shape[0] - pair_list.split
 
 
 def update(pair_list: PairList, positions: jax.Array, axis_name=None) -> PairList:
@@ -394,9 +436,10 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
     extra_capacity``, as jax-md sizes its own sparse lists, rounded up to a multiple of
     `cell_list.PAIR_CAPACITY_QUANTUM`. ``capacity = (cell, pair)`` fixes both buffer
     sizes instead of measuring them (the replicas of an ensemble share one shape;
-    ``"cells"`` builder only), ``(cell, pair, fast)`` also the ``fast`` buffer.
-    ``split``: keep the pairs with ``i < split`` also as the list's ``fast`` pairs, in a
-    buffer of their count x ``capacity_multiplier`` + ``split x extra_capacity``.
+    ``"cells"`` builder only), ``(cell, pair, fast, partners)`` also the ``fast``
+    buffers. ``split``: keep the pairs with ``i < split`` also as the list's `FastPairs`,
+    in buffers of their count (and of their partners) x ``capacity_multiplier`` +
+    ``split x extra_capacity``.
     """
     pair_list = _allocate(fns, positions, extra_capacity, capacity_multiplier,
                           None if capacity is None else capacity[:2])
@@ -404,12 +447,15 @@ def allocate(fns, positions: jax.Array, extra_capacity: int = 0,
         return pair_list
     n = positions.shape[0]
     if capacity is not None and len(capacity) > 2:
-        fast_capacity = int(capacity[2])
+        sizes = (int(capacity[2]), int(capacity[3]))
     else:
-        count = int(np.sum(np.asarray(pair_list.idx[0]) < split))
-        fast_capacity = _cell_list.round_capacity(count * capacity_multiplier
-                                                  + split * extra_capacity)
-    fast, overflow = split_pairs(pair_list.idx, n, split, fast_capacity)
+        idx = np.asarray(pair_list.idx)
+        fast = idx[:, idx[0] < split]
+        partners = np.unique(fast[1][fast[1] >= split]).size
+        sizes = tuple(_cell_list.round_capacity(count * capacity_multiplier
+                                                + split * extra_capacity)
+                      for count in (fast.shape[1], partners))
+    fast, overflow = split_pairs(pair_list.idx, n, split, *sizes)
     return dataclasses.replace(pair_list, fast=fast, split=int(split),
                                pair_overflow=pair_list.pair_overflow | overflow)
 
@@ -439,9 +485,9 @@ def _allocate(fns, positions, extra_capacity, capacity_multiplier, capacity) -> 
 
 def capacity_of(pair_list: PairList) -> tuple[int, ...]:
     """``(cell_capacity, pair_capacity)`` of a ``"cells"`` list (host ints), and the
-    ``fast`` capacity third for a split list."""
+    ``fast`` pair and partner capacities for a split list."""
     sizes = (int(pair_list.cell_list_capacity), int(pair_list.idx.shape[-1]))
-    return sizes + ((int(pair_list.fast.shape[-1]),) if pair_list.split else ())
+    return sizes + (_fast_capacity(pair_list) if pair_list.split else ())
 
 
 def reallocate(fns, pair_list: PairList, extra_capacity: int,
