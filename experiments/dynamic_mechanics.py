@@ -98,7 +98,7 @@ block means are close to independent; 6 blocks still give the error of the error
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
-    """Steps of a staircase (each a multiple of the config's chunk_steps).
+    """Times of a staircase (tau; `plan_steps` turns them into whole chunks of steps).
 
     Attributes:
       equilibrate: at the first level, before its averaging window (lattice start: the
@@ -108,53 +108,64 @@ class Plan:
       measure: the averaging window.
     """
 
-    equilibrate: int
-    ramp: int
-    settle: int
-    measure: int
+    equilibrate: float
+    ramp: float
+    settle: float
+    measure: float
 
 
 PLANS = {
     # 1.2 tau in all; windows 0.12 tau (20 breathing periods)
-    "emb": Plan(equilibrate=2500, ramp=200, settle=300, measure=1200),
-    # dt = 5e-4: 2.05 tau in all; ramps 0.1 tau, windows 0.3 tau
-    "emb_soft": Plan(equilibrate=800, ramp=200, settle=100, measure=600),
+    "emb": Plan(equilibrate=0.25, ramp=0.02, settle=0.03, measure=0.12),
+    # 2.05 tau in all; ramps 0.1 tau, windows 0.3 tau
+    "emb_soft": Plan(equilibrate=0.4, ramp=0.1, settle=0.05, measure=0.3),
     # one run: ramps 0.08 tau (2.4 axial periods), windows 0.15 tau
-    "gv": Plan(equilibrate=800, ramp=800, settle=200, measure=1500),
-    # equilibrate 600: with the no-slip shell-water friction the F = 0 shape still drifts
-    # towards its thermal offset (eps_zz ~ -1e-3) after 200 steps (5 sigma over the window)
-    "gv_quick": Plan(equilibrate=600, ramp=500, settle=100, measure=600),
+    "gv": Plan(equilibrate=0.08, ramp=0.08, settle=0.02, measure=0.15),
+    # equilibrate 0.06: with the no-slip shell-water friction the F = 0 shape still drifts
+    # towards its thermal offset (eps_zz ~ -1e-3) after 0.02 tau (5 sigma over the window)
+    "gv_quick": Plan(equilibrate=0.06, ramp=0.05, settle=0.01, measure=0.06),
 }
+PLANS["gv_cold"] = PLANS["gv"]
 CASES = {"emb": "dynamic_emb.toml", "emb_soft": "dynamic_emb_soft.toml",
-         "gv": "dynamic_gv.toml", "gv_quick": "dynamic_gv_quick.toml"}
+         "gv": "dynamic_gv.toml", "gv_quick": "dynamic_gv_quick.toml",
+         "gv_cold": "dynamic_gv_cold.toml"}
+PARTS = ("emb", "emb_soft", "gv", "gv_cold")
 
 
-def with_integrator(base, plan: Plan, integrator: str | None):
-    """``(config, plan)`` at another ``"dt:n"`` (outer step, substeps; `dpdjax.simulate`),
-    the plan's physical times kept: every step count, the chunk and the sample interval
-    divided by ``dt / config dt`` (which must divide each of them)."""
+def plan_steps(plan: Plan, config) -> Plan:
+    """``plan`` in steps of the config's dt, each a whole number of chunks."""
+    dt, chunk = config.run["dt"], config.run["chunk_steps"]
+
+    def steps(name, t):
+        n = t / dt
+        if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) % chunk:
+            raise ValueError(f"plan.{name}: {t} tau is {n:g} steps of dt = {dt:g}; allowed: "
+                             f"a whole number of chunks of {chunk} steps")
+        return int(round(n))
+
+    return Plan(*(steps(f.name, getattr(plan, f.name)) for f in dataclasses.fields(Plan)))
+
+
+def with_integrator(base, integrator: str | None):
+    """The config at another ``"dt:n"`` (outer step, substeps; `dpdjax.simulate`): the
+    chunk and the sample interval keep their physical times (the sample interval the
+    finest that divides the chunk when the step grows past it)."""
     if not integrator:
-        return base, plan
+        return base
     dt_text, _, n = integrator.partition(":")
     dt, n = float(dt_text), int(n or 1)
-    ratio = dt / base.run["dt"]
-    factor = round(1.0 / ratio) if ratio < 1 else round(ratio)
-
-    def scale(steps):
-        new = steps * factor if ratio < 1 else steps / factor
-        if abs(new - round(new)) > 1e-9 or round(new) < 1:
-            raise ValueError(f"--integrator: {integrator} turns {steps} steps into {new}; "
-                             "allowed: an outer step whose ratio to the config's divides "
-                             "every step count of the plan")
-        return int(round(new))
-
-    plan = Plan(*(scale(getattr(plan, f.name)) for f in dataclasses.fields(Plan)))
     run = base.run
-    sample_every = (run["sample_every"] * factor if ratio < 1 else
-                    max(1, run["sample_every"] // factor))    # the finest that divides
-    config = base.replace_run(dt=dt, substeps=n, chunk_steps=scale(run["chunk_steps"]),
-                              sample_every=sample_every)
-    return config, plan
+    ratio = dt / run["dt"]
+    chunk = run["chunk_steps"] / ratio
+    if abs(chunk - round(chunk)) > 1e-6 or round(chunk) < 1:
+        raise ValueError(f"--integrator: {integrator} makes the chunk of {run['chunk_steps']} "
+                         f"steps {chunk:g} steps; allowed: an outer step whose ratio to "
+                         f"dt = {run['dt']:g} divides it")
+    sample = max(1, int(round(run["sample_every"] / ratio)))
+    while round(chunk) % sample:
+        sample -= 1
+    return base.replace_run(dt=dt, substeps=n, chunk_steps=int(round(chunk)),
+                            sample_every=sample)
 
 
 def _integrator_of(config) -> dict:
@@ -313,8 +324,8 @@ def _membrane_params(shell) -> MembraneParams:
 def emb_compression(case: str, work: pathlib.Path, log=print, integrator=None) -> dict:
     """a_ww staircase (S4.4) on an EMB; dV/V vs dp against S71 and the quasi-static solver.
     ``integrator``: ``"dt:n"`` instead of the config's step (`with_integrator`)."""
-    base, plan = with_integrator(load_config(CONFIGS / CASES[case]), PLANS[case],
-                                 integrator)
+    base = with_integrator(load_config(CONFIGS / CASES[case]), integrator)
+    plan = plan_steps(PLANS[case], base)
     dt = base.run["dt"]
     stages, previous = [], EMB_LEVELS[0]
     t_now = 0
@@ -523,8 +534,8 @@ def _gv_groups(mesh):
 def gv_stretching(case: str, strains=GV_STRAINS, log=print, integrator=None) -> dict:
     """Smooth tweezers-force staircase on the GV in one run; E_l (S74), nu_lt (S75).
     ``integrator``: ``"dt:n"`` instead of the config's step (`with_integrator`)."""
-    base, plan = with_integrator(load_config(CONFIGS / CASES[case]), PLANS[case],
-                                 integrator)
+    base = with_integrator(load_config(CONFIGS / CASES[case]), integrator)
+    plan = plan_steps(PLANS[case], base)
     dt = base.run["dt"]
     chunk = base.run["chunk_steps"]
     shell_cfg = base.shell
@@ -789,8 +800,8 @@ def run(parts=("emb", "emb_soft", "gv"), quick: bool = False, out_dir=None,
         for part in parts:
             log(part)
             integrator = (integrators or {}).get(part)
-            if part == "gv":
-                res["gv"] = gv_stretching("gv", log=log, integrator=integrator)
+            if part in ("gv", "gv_cold"):
+                res[part] = gv_stretching(part, log=log, integrator=integrator)
             else:
                 res[part] = emb_compression(part, out, log=log, integrator=integrator)
     res["wall_s"] = time.perf_counter() - t0
@@ -799,7 +810,7 @@ def run(parts=("emb", "emb_soft", "gv"), quick: bool = False, out_dir=None,
         # a run of some parts keeps the other parts of an earlier full run
         earlier = json.loads(path.read_text())
         if not earlier.get("quick"):
-            for part in ("emb", "emb_soft", "gv"):
+            for part in PARTS:
                 if part not in res and part in earlier:
                     res[part] = earlier[part]
     res["parts_this_run"] = ["gv"] if quick else list(parts)
@@ -820,12 +831,18 @@ def main(argv=None) -> dict:
     parser.add_argument("--integrator", action="append", default=[],
                         metavar="PART=DT:N", help="outer step and substeps of a part "
                         "instead of its config's (e.g. emb=2e-3:20), times kept")
+    parser.add_argument("--measure-factor", type=int, default=1,
+                        help="averaging windows this many times longer (error bars / "
+                        "sqrt of it)")
     args = parser.parse_args(argv)
     integrators = dict(item.split("=", 1) for item in args.integrator)
+    if args.measure_factor != 1:
+        for key, plan in PLANS.items():
+            PLANS[key] = dataclasses.replace(plan, measure=plan.measure * args.measure_factor)
     parts = tuple(p for p in args.parts.split(",") if p)
-    unknown = set(parts) - {"emb", "emb_soft", "gv"}
+    unknown = set(parts) - set(PARTS)
     if unknown:
-        parser.error(f"--parts: unknown {sorted(unknown)}; allowed: emb, emb_soft, gv")
+        parser.error(f"--parts: unknown {sorted(unknown)}; allowed: {', '.join(PARTS)}")
     return run(parts, args.quick, args.out, integrators=integrators)
 
 

@@ -1,7 +1,8 @@
 """EMB impermeability at the default DPD parameters (issue 5, item 3).
 
 The Table S3 EMB (level-4 icosphere, 2,562 vertices) in a 25^3 box of DPD water (Table
-S2), gas inside, 20,000 steps at dt = 1e-4 (Table S2); the leak count (gas beads
+S2), gas inside, 20,000 steps of the config (dt = 2e-3 with 20 substeps: 40 tau; the single step
+at the Table S2 dt = 1e-4 is 2 tau); the leak count (gas beads
 outside, water beads inside, by winding number) every ``--leak-every`` steps.
 Before step 0 the fluid is relaxed around the fixed shell (``run.equilibrate_steps``,
 `dpdjax.runner.Job.relax_fluid`); the leak count is also taken after it.
