@@ -36,11 +36,17 @@ while the membrane's own normal force on the instantaneous shapes (``p_membrane`
 EMB level) balances the measured wall pressure: thermal undulations store area and
 length that the mean shape gives up. The EMB slope is unaffected (S71 to its error);
 the GV's secant E_l is ~10 % below the quasi-static one and rises with the force, as
-undulations are pulled out (entropic elasticity, absent from the athermal solver). The
-fluid is not equilibrated in these short runs at dt = 1e-4 (its own relaxation takes
-~1 tau = 10^4 steps; a_ww ramps and the lattice start heat it to k_BT = 1.1-1.4); dp
-and V are measured together, so the EMB pairs stay consistent, and each level's
+undulations are pulled out (entropic elasticity, absent from the athermal solver;
+``--parts gv_cold`` repeats it at k_BT = 0.25). The fluid is not equilibrated in the
+short windows (its own relaxation takes ~1 tau; a_ww ramps heat it to k_BT = 1.1-1.3);
+dp and V are measured together, so the EMB pairs stay consistent, and each level's
 temperatures are in the JSON.
+
+Integrator: the configs run the multiple-time-step scheme (`dpdjax.simulate`, issue 14:
+EMB 2e-3 x 20, softened EMB 2e-3 x 4, GV 1e-3 x 10); the plans are physical times, so
+``--integrator PART=DT:N`` runs a part at another step (``emb=1e-4:1`` is the Table S2
+single step) with the same schedule, and ``--measure-factor F`` makes every averaging
+window F times longer.
 
 The EMB stages are chained by the restart path a user has (`dpdjax.io.write_checkpoint`
 then `Job.restore` under the next stage's config): one ``[[load]]`` per stage,
@@ -48,7 +54,7 @@ the step count (and so the schedule time) continuing; each stage compiles anew.
 
 Usage::
 
-    python experiments/dynamic_mechanics.py            # all three, ~22 min on 2 loaded cores
+    python experiments/dynamic_mechanics.py            # all three, ~10 min on 2 loaded cores
     python experiments/dynamic_mechanics.py --quick    # GV, one force (the test's run)
     python experiments/dynamic_mechanics.py --parts gv # re-runs one part, keeps the others
 
@@ -90,8 +96,8 @@ a_gg), 80 triples the water's excess pressure (p ~ 76 by the equation of state).
 GV_STRAINS = (0.005, 0.01)
 """Axial strains aimed at, F = eps 2 pi R_0 E_l (S74 inverted): the 0.5-1 % of issue 6."""
 BLOCKS = 6
-"""Blocks per averaging window. A block of the EMB windows (200-ish steps of dt = 1e-4,
-100 of 5e-4) spans several breathing periods (60 steps and ~0.03 tau, measured), so the
+"""Blocks per averaging window. A block of the EMB windows (0.02 tau, 0.05 tau for the
+softened shell) spans several breathing periods (~0.006 and ~0.03 tau, measured), so the
 block means are close to independent; 6 blocks still give the error of the error to
 ~30 %."""
 

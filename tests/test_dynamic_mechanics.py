@@ -3,7 +3,9 @@
 The quick run: the Table S3 GV on a coarse mesh (edge 0.8 r_c, 290 vertices) in a
 7 x 7 x 17 box of DPD water, gas inside, held at F = 0 and then pulled by tweezers
 forces on the cap groups, ramped smoothly to the force that S74 gives for 1 % axial
-strain (F = 0.01 x 2 pi R_0 E_l = 2.35e4 k_BT/r_c), 2,400 steps at dt = 1e-4 in all.
+strain (F = 0.01 x 2 pi R_0 E_l = 2.35e4 k_BT/r_c), 0.24 tau in all, at the config's
+multiple time stepping (outer dt = 1e-3, 10 substeps: the membrane and the shell's and
+the gas's pairs at 1e-4).
 It measures the secant E_l = sigma / (eps_zz(F) - eps_zz(0)) in the middle of the
 cylinder, as the quasi-static gv_mechanics.py does, and solves the quasi-static
 equilibrium of the same mesh under the same forces.
@@ -51,7 +53,7 @@ def quick(tmp_path_factory):
 
 def test_gv_stays_impermeable(quick):
     # barrier 36 k_BT at a triangle centroid of the edge-0.8 mesh (dpdjax.system):
-    # not a single crossing is expected in 2,000 steps
+    # not a single crossing is expected in 0.24 tau
     assert quick["leaks_at_start"]["gas_outside"] == 0
     assert quick["max_leaked"] == 0
 
