@@ -376,7 +376,7 @@ def write_checkpoint(path, run, state) -> pathlib.Path:
     """
     path = pathlib.Path(path)
     arrays = {k: np.asarray(getattr(state.md, k)) for k in _STATE_FIELDS}
-    if state.md.fast_forces is not None:          # a multiple-time-step run's inner force
+    if getattr(state.md, "fast_forces", None) is not None:   # an MTS run's inner force
         arrays["fast_forces"] = np.asarray(state.md.fast_forces)
     if not (np.isfinite(arrays["positions"]).all() and np.isfinite(arrays["velocities"]).all()):
         raise ValueError("checkpoint: refusing to write a non-finite state")
