@@ -73,8 +73,9 @@ def test_one_substep_is_the_single_step_scheme(nve):
 def test_ten_substeps_conserve_energy_at_ten_times_the_step(nve):
     """Without a thermostat the total energy of shell + gas + water, over 0.05 tau:
     the outer step 1e-3 with 10 substeps keeps it as well as the single step at 1e-4
-    (within 2x of its largest excursion; measured over 0.2 tau: 1.8e-2 vs 1.2e-2 per
-    bead), and 2 substeps at 1e-4 better than 1 (the stiff shell, omega dt ~ 0.45 at
+    (within 2x of its largest excursion; measured over 0.2 tau: 1.23e-2 vs 1.23e-2 per
+    bead, both set by the inner step 1e-4: experiments/multiple_time_step.py --nve), and
+    2 substeps at 1e-4 better than 1 (the stiff shell, omega dt = 0.66 at
     1e-4, dominates the single step's error)."""
     system, x, v = nve
     excursion = {}
