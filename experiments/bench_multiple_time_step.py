@@ -40,7 +40,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(ROOT / "configs" / "emb.toml"))
     parser.add_argument("--settings", nargs="+",
-                        default=["1e-4:1", "1e-3:10", "2e-3:20", "2e-3:16", "5e-3:50"])
+                        default=["1e-4:1", "2e-3:20", "2e-3:20:0.3", "5e-3:50:0.3"],
+                        help="outer dt : substeps [: neighbor-list skin]")
     parser.add_argument("--chunk-time", type=float, default=0.01,
                         help="physical time per timed chunk (tau)")
     parser.add_argument("--rounds", type=int, default=3)
@@ -54,14 +55,22 @@ def main(argv=None) -> int:
     x = Job(system).relax_fluid(x)
     jobs = {}
     for text in args.settings:
-        dt, _, n = text.partition(":")
+        dt, n, skin = (text.split(":") + ["", ""])[:3]
         dt, n = float(dt), int(n or 1)
         steps = max(1, int(round(args.chunk_time / dt)))
-        cfg = system.config.replace_run(dt=dt, substeps=n, chunk_steps=steps,
+        sys_at = system
+        if skin:           # the list's skin: the rebuild rate depends on the outer step
+            from dpdjax.config import parse_config
+
+            text_cfg = system.config.source.replace(
+                f"\nskin = {system.config.dpd['skin']:g}", f"\nskin = {float(skin):g}")
+            sys_at = dataclasses.replace(system, config=parse_config(text_cfg))
+            assert sys_at.config.dpd["skin"] == float(skin), text
+        cfg = sys_at.config.replace_run(dt=dt, substeps=n, chunk_steps=steps,
                                         sample_every=steps, equilibrate_steps=0,
                                         frame_every=steps, checkpoint_every=steps,
                                         leak_every=steps)
-        job = Job(dataclasses.replace(system, config=cfg))
+        job = Job(dataclasses.replace(sys_at, config=cfg))
         state = job.start(x, v)
         state, _ = job.driver.run(job.params, state, steps)          # compile
         jobs[text] = [job, state, steps, dt, n, []]
@@ -76,7 +85,8 @@ def main(argv=None) -> int:
             entry[1] = state
     base = None
     rows = []
-    print(f"{'dt':>8} {'n':>4} {'h':>9} {'tau/s':>9} {'speed-up':>9}  ms/outer step")
+    print(f"{'setting':>14} {'h':>9} {'tau/s':>9} {'speed-up':>9} {'ms/outer step':>14} "
+          f"{'rebuilds/step':>14}")
     for text, (job, state, steps, dt, n, times) in jobs.items():
         rate = steps * dt / float(np.median(times))
         base = rate if base is None else base
@@ -84,8 +94,9 @@ def main(argv=None) -> int:
                      "speedup": rate / base, "ms_per_step": 1e3 * np.median(times) / steps,
                      "times": times, "rebuilds": job.driver.stats.rebuilds,
                      "steps": job.driver.stats.steps})
-        print(f"{dt:8.0e} {n:4d} {dt / n:9.2e} {rate:9.4f} {rate / base:9.2f}  "
-              f"{1e3 * np.median(times) / steps:.1f}")
+        print(f"{text:>14} {dt / n:9.2e} {rate:9.4f} {rate / base:9.2f} "
+              f"{1e3 * np.median(times) / steps:14.1f} "
+              f"{job.driver.stats.rebuilds / max(1, job.driver.stats.steps):14.2f}")
     loads.append(os.getloadavg()[0])
     print(f"load average during the rounds: {', '.join(f'{a:.1f}' for a in loads)}")
     out = pathlib.Path(args.out)

@@ -68,6 +68,7 @@ def test_restart_is_bit_identical(coupled, tmp_path):
     assert int(resumed.state.step) == 100
 
 
+@pytest.mark.slow
 def test_multiple_time_step_restart_is_bit_identical(tmp_path):
     """The same with the impulse scheme (dt 1e-3, 10 substeps): the checkpoint carries the
     inner force (velocity-dependent and stochastic, so not recomputable), and a
