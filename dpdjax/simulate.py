@@ -369,12 +369,19 @@ class Simulator:
         rest = jnp.zeros((positions.shape[0] - self.n_vertices, 3), positions.dtype)
         return jnp.concatenate([f, rest])
 
+    def _pairs_force(self, params: Params, x, v, species, idx, step, seed, dt, **options
+                     ) -> jax.Array:
+        """``[rows, 3]`` DPD force (Eqs. 1-3) of the pairs ``idx`` at ``step``, the random
+        force scaled for the step ``dt``; ``options`` as in `dpd_forces`."""
+        dtype = x.dtype
+        return _forces.dpd_forces(x, v, species, idx, self.dpd_at(params, step),
+                                  jnp.asarray(self.box, dtype), seed, step,
+                                  jnp.asarray(dt, dtype), self.noise, **options)
+
     def force(self, params: Params, positions, velocities, step, pairs, seed) -> jax.Array:
         """``[N, 3]`` total force at ``step``: DPD pairs (Eqs. 1-3), shell, extra term."""
-        dtype = positions.dtype
-        f = _forces.dpd_forces(positions, velocities, self.species, pairs.idx,
-                               self.dpd_at(params, step), jnp.asarray(self.box, dtype), seed,
-                               step, jnp.asarray(params.dt, dtype), self.noise)
+        f = self._pairs_force(params, positions, velocities, self.species, pairs.idx, step,
+                              seed, params.dt)
         if self.shell is not None:
             f = f + self.shell_force(params, positions, step)
         if self.extra_force is not None:
@@ -385,11 +392,8 @@ class Simulator:
                    ) -> jax.Array:
         """``[N, 3]`` outer force of the multiple-time-step scheme: the DPD pairs of two
         fluid beads outside the fast group (``i >= n_fast``), and the extra term."""
-        dtype = positions.dtype
-        f = _forces.dpd_forces(positions, velocities, self.species, pairs.idx,
-                               self.dpd_at(params, step), jnp.asarray(self.box, dtype), seed,
-                               step, jnp.asarray(params.dt, dtype), self.noise,
-                               first_from=self.n_fast)
+        f = self._pairs_force(params, positions, velocities, self.species, pairs.idx, step,
+                              seed, params.dt, first_from=self.n_fast)
         if self.extra_force is not None:
             f = f + self.extra_force(params, positions, velocities, step, pairs)
         return f
@@ -401,20 +405,17 @@ class Simulator:
         energy, vertex loads) and every DPD pair with a bead of the fast group (shell
         vertices and gas, ``pairs.fast``), its random force scaled for ``dt / n`` and
         keyed on ``(seed, step, substep)``."""
-        species = self.species
-        return self._fast_rows(params, positions, velocities, species, pairs.fast.pairs,
-                               pairs.fast.pairs, self.shell_vertices(positions), step,
-                               seed, substep)
+        return self._fast_rows(params, positions, velocities, self.species,
+                               pairs.fast.pairs, pairs.fast.pairs,
+                               self.shell_vertices(positions), step, seed, substep)
 
     def _fast_rows(self, params, x, v, species, pair_rows, pair_ids, vertices, step, seed,
                    substep):
         """The fast force on the rows of ``x`` (all beads, or the active rows of a step
         with ``pair_rows`` indexing them); the noise keyed on the bead ids ``pair_ids``."""
-        dtype = x.dtype
-        h = jnp.asarray(params.dt, dtype) / self.substeps
-        f = _forces.dpd_forces(x, v, species, pair_rows, self.dpd_at(params, step),
-                               jnp.asarray(self.box, dtype), seed, step, h, self.noise,
-                               substep=substep, noise_pairs=pair_ids)
+        f = self._pairs_force(params, x, v, species, pair_rows, step, seed,
+                              params.dt / self.substeps, substep=substep,
+                              noise_pairs=pair_ids)
         return f.at[: self.n_vertices].add(self._vertex_force(params, vertices, step))
 
     def init_fn(self, params: Params, positions, velocities, pairs, seed=0,
