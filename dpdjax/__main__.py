@@ -1,4 +1,4 @@
-"""``python -m dpdjax ...``: the same as the ``dpdjax`` command (`dpdjax.cli.main`)."""
+"""``python -m dpdjax ...``: the same command line as the ``dpdjax`` script."""
 
 import sys
 

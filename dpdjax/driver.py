@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dpdjax.dpd import neighbors as _neighbors
+from dpdjax.geometry import minimum_image
 from dpdjax.simulate import Params, Report, Simulator, State
 
 log = logging.getLogger("dpdjax")
@@ -328,7 +329,7 @@ class Driver:
             state = self._one_step(params, state)
             after = np.asarray(state.positions)
             moved = after - before
-            moved = np.linalg.norm(moved - box * np.round(moved / box), axis=1)
+            moved = np.linalg.norm(minimum_image(moved, box), axis=1)
             bad = ~np.isfinite(after).all(1) | ~np.isfinite(
                 np.asarray(state.velocities)).all(1)
             if limit is not None:

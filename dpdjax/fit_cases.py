@@ -31,7 +31,8 @@ import scipy.sparse.linalg
 
 from . import elastic, quasistatic as qs
 from .fit import make_equilibrium_gradient
-from .membrane import MembraneModel, MembraneParams, enclosed_volume
+from .geometry import enclosed_volume
+from .membrane import MembraneModel, MembraneParams
 from .mesh import gas_vesicle, sheet
 
 __all__ = ["SheetCase", "NonlinearSheetCase", "GasVesicleCase", "DynamicShellCase",

@@ -1,6 +1,6 @@
 """Observables of a shell in a DPD fluid: pure functions of the state arrays.
 
-* Shape: `enclosed_volume` / `surface_area` (from `dpdjax.membrane`), `diameters` along
+* Shape: `enclosed_volume` / `surface_area` (from `dpdjax.geometry`), `diameters` along
   and across an axis (the extents of the vertex projections, S65 for the EMB,
   D and H for the GV).
 * `winding_number`: the point-in-closed-mesh test. The winding number of a closed
@@ -30,7 +30,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from dpdjax.membrane import enclosed_volume, surface_area
+from dpdjax.geometry import enclosed_volume, minimum_image, surface_area, vertex_area_vectors
 
 __all__ = [
     "enclosed_volume",
@@ -107,10 +107,6 @@ def winding_number(points: jax.Array, vertices: jax.Array, triangles: jax.Array,
     return jax.lax.map(one, points, batch_size=batch_size)
 
 
-def _minimum_image(d, box):
-    return d - box * jnp.round(d / box)
-
-
 def count_leaks(positions: jax.Array, species: jax.Array, vertices: jax.Array,
                 triangles: jax.Array, box: jax.Array, gas_index: jax.Array,
                 water_id: int, capacity: int, padding: float = 1.0) -> dict:
@@ -135,7 +131,7 @@ def count_leaks(positions: jax.Array, species: jax.Array, vertices: jax.Array,
     centre = 0.5 * (jnp.max(vertices, 0) + jnp.min(vertices, 0))
     low = jnp.min(vertices, 0) - centre - padding
     high = jnp.max(vertices, 0) - centre + padding
-    relative = _minimum_image(positions - centre, box) + centre
+    relative = minimum_image(positions - centre, box) + centre
     gas_points = relative[gas_index]
     gas_inside = jnp.abs(winding_number(gas_points, vertices, triangles)) > 0.5
     local = relative - centre
@@ -193,19 +189,6 @@ def region_virial(terms, positions, velocities, species, params, region,
         jnp.where(ok, kinetic_per_bead, 0.0))
     return {"unit_conservative": unit_c.reshape(n_regions, s, s),
             "dissipative_random": dr, "kinetic": kinetic}
-
-
-def vertex_area_vectors(vertices: jax.Array, triangles: jax.Array) -> jax.Array:
-    """``[n, 3]`` a third of the area vectors of the triangles around each vertex.
-
-    With the SI's orientation they point inward; their norms sum to the area.
-    """
-    x1, x2, x3 = (vertices[triangles[:, k]] for k in range(3))
-    area_vector = 0.5 * jnp.cross(x2 - x1, x3 - x1) / 3.0
-    out = jnp.zeros_like(vertices)
-    for k in range(3):
-        out = out.at[triangles[:, k]].add(area_vector)
-    return out
 
 
 def wall_pressures(terms, species, vertices, triangles, n_species: int) -> jax.Array:

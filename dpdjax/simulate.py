@@ -55,7 +55,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax import integrate, observables
+from dpdjax import geometry, integrate, observables
 from dpdjax import membrane as mb
 from dpdjax import shell_observables as so
 from dpdjax.dpd import cell_list as _cell_list
@@ -163,7 +163,7 @@ class Shell:
 
     Attributes:
       n_vertices: the shell's vertices are beads ``0 .. n_vertices - 1``.
-      tree: `dpdjax.system.SpanningTree` that unwraps it (`dpdjax.system.unwrap_shell`).
+      tree: `dpdjax.geometry.SpanningTree` that unwraps it (`dpdjax.geometry.unwrap`).
       model: `dpdjax.membrane.MembraneModel` (which energy terms are on).
       axis: ``[3]`` axis of the diameters when the reference has no tip vertices.
     """
@@ -344,9 +344,8 @@ class Simulator:
 
     def shell_vertices(self, positions: jax.Array) -> jax.Array:
         """``[n_v, 3]`` unwrapped shell vertices of wrapped bead ``positions``."""
-        from dpdjax.system import unwrap_shell
 
-        return unwrap_shell(positions[: self.n_vertices], self.shell.tree,
+        return geometry.unwrap(positions[: self.n_vertices], self.shell.tree,
                             jnp.asarray(self.box, positions.dtype))
 
     def _vertex_force(self, params: Params, vertices: jax.Array, step) -> jax.Array:
@@ -656,10 +655,10 @@ class Simulator:
         if self.shell is not None:
             vertices = self.shell_vertices(x)
             ref = params.reference
-            out["volume"] = mb.enclosed_volume(vertices, ref.triangles)
+            out["volume"] = geometry.enclosed_volume(vertices, ref.triangles)
             out["wall_pressure"] = so.wall_pressures(terms, self.species, vertices,
                                                      ref.triangles, self.n_species)
-            out["area"] = mb.surface_area(vertices, ref.triangles)
+            out["area"] = geometry.surface_area(vertices, ref.triangles)
             if ref.axis_vertices is not None:
                 bottom, top = ref.axis_vertices
                 axis = vertices[top] - vertices[bottom]

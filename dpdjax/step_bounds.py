@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax.dpd.forces import minimum_image
+from dpdjax.geometry import minimum_image
 
 __all__ = ["StepBounds", "step_bounds", "check_step"]
 
@@ -97,7 +97,7 @@ def _largest_pair_rates(x, species, pairs, dpd, box, mass, select):
     n = x.shape[0]
     keep = (i < n) & (j < n) & select
     i, j = i[keep], j[keep]
-    d = np.asarray(minimum_image(x[i] - x[j], box))
+    d = minimum_image(x[i] - x[j], np.asarray(box))
     r = np.linalg.norm(d, axis=1)
     inside = (r < dpd.cutoff) & (r > 0)
     i, j, d, r = i[inside], j[inside], d[inside], r[inside]

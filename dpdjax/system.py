@@ -38,7 +38,7 @@ then takes far longer than a short run to heat it, cooling the water meanwhile.
 
 Unwrapping. DPD positions are wrapped into the box, but the membrane energy and the
 enclosed volume need the shell in one piece. The GV (14.3 r_c) is longer than half a
-25 r_c box, so the minimum image relative to one vertex is not enough. `unwrap_shell`
+25 r_c box, so the minimum image relative to one vertex is not enough. `dpdjax.geometry.unwrap`
 accumulates minimum-image *edge* vectors (every mesh edge is far shorter than half a
 box) along a breadth-first spanning tree of the mesh, by pointer doubling: ``ceil(log2
 depth)`` vectorised gathers. The image shifts are integers times the box and carry no
@@ -61,19 +61,17 @@ from dpdjax import membrane as mb
 from dpdjax import mesh as meshlib
 from dpdjax.config import Config, ConfigError
 from dpdjax.dpd.species import DPDParameters, make_parameters
+from dpdjax.geometry import SpanningTree, minimum_image, spanning_tree
 
 # build stages (mesh, placement, gas calibration) with their times; `dpdjax run` prints
 # them on stderr (a library user opts in with logging.basicConfig(level=logging.INFO))
 log = logging.getLogger("dpdjax")
 
 __all__ = [
-    "SpanningTree",
     "ShellModel",
     "System",
     "build_system",
     "make_shell_mesh",
-    "spanning_tree",
-    "unwrap_shell",
     "LATTICE_OVERFILL",
     "MIN_CROSSING_BARRIER",
     "crossing_barrier",
@@ -99,61 +97,6 @@ SHELL_START_TEMPERATURE = 2.0
 WATER_MASS_DENSITY = 3.0
 
 
-@dataclasses.dataclass(frozen=True)
-class SpanningTree:
-    """A rooted spanning tree of a mesh's edges, for `unwrap_shell`.
-
-    Attributes:
-      parent: ``[n]`` int parent of every vertex (the root is its own parent).
-      root: the root vertex.
-      levels: pointer-doubling rounds, ``ceil(log2(depth + 1))``.
-    """
-
-    parent: np.ndarray
-    root: int
-    levels: int
-
-
-def spanning_tree(mesh: meshlib.Mesh, root: int = 0) -> SpanningTree:
-    """Breadth-first spanning tree of the mesh edges (host, SciPy)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import breadth_first_order
-
-    n = mesh.n_vertices
-    e = mesh.edges
-    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    order, predecessors = breadth_first_order(graph, root, directed=False,
-                                              return_predecessors=True)
-    if len(order) != n:
-        raise meshlib.MeshError(f"mesh '{mesh.name}' is not connected: {n - len(order)} "
-                                "vertices unreachable")
-    parent = predecessors.astype(np.int64)
-    parent[root] = root
-    depth = np.zeros(n, int)
-    for v in order[1:]:
-        depth[v] = depth[parent[v]] + 1
-    levels = max(1, math.ceil(math.log2(depth.max() + 1)))
-    return SpanningTree(parent.astype(np.int32), int(root), int(levels))
-
-
-def unwrap_shell(positions: jax.Array, tree: SpanningTree, box: jax.Array) -> jax.Array:
-    """``[n, 3]`` shell vertices in one piece, from wrapped ``positions [n, 3]``.
-
-    The root keeps its position; every other vertex is moved by a whole number of box
-    sides so that each tree edge is its own minimum image. Differentiable (identity
-    Jacobian).
-    """
-    box = jnp.asarray(box, positions.dtype)
-    parent = jnp.asarray(tree.parent)
-    edge = positions - positions[parent]
-    shift = jax.lax.stop_gradient(box * jnp.round(edge / box))
-    ancestor = parent
-    for _ in range(tree.levels):
-        shift = shift + shift[ancestor]
-        ancestor = ancestor[ancestor]
-    return positions - shift
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class ShellModel:
     """A shell: its stress-free mesh and everything its energy needs.
@@ -164,7 +107,7 @@ class ShellModel:
       reference: `dpdjax.membrane.Reference` of ``mesh``.
       params: `dpdjax.membrane.MembraneParams`.
       model: `dpdjax.membrane.MembraneModel`.
-      tree: `SpanningTree` for unwrapping.
+      tree: `dpdjax.geometry.SpanningTree` for unwrapping.
       vertex_mass: mass of every vertex bead.
       axis: ``[3]`` axis for the diameters (GV: along the tips; EMB: z or the tweezers').
       centre: where the shell was placed (r_c).
@@ -314,16 +257,12 @@ def _lattice(box: np.ndarray, density: float) -> np.ndarray:
     return grid
 
 
-def _minimum_image(d, box):
-    return d - box * np.round(d / box)
-
-
 def _inside(points: np.ndarray, surface: meshlib.Mesh, centre: np.ndarray,
             box: np.ndarray) -> np.ndarray:
     """Host point-in-shell test (winding number) for wrapped ``points``."""
     from dpdjax.shell_observables import winding_number
 
-    local = _minimum_image(points - centre, box)
+    local = minimum_image(points - centre, box)
     low, high = surface.vertices.min(0), surface.vertices.max(0)
     candidate = np.all((local > low) & (local < high), axis=1)
     inside = np.zeros(len(points), bool)

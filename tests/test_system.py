@@ -12,7 +12,8 @@ import jax.numpy as jnp
 
 from dpdjax import mesh as meshlib
 from dpdjax.config import ConfigError, parse_config
-from dpdjax.system import build_system, spanning_tree, unwrap_shell
+from dpdjax.geometry import spanning_tree, unwrap
+from dpdjax.system import build_system
 
 EMB = """
 [system]
@@ -90,7 +91,7 @@ def test_unwrap_gv_across_the_box_edge():
     shifted = gv.vertices + np.array([0.3, 6.9, 16.8])     # straddles two box faces
     wrapped = np.mod(shifted, box)
     tree = spanning_tree(gv)
-    out = np.asarray(unwrap_shell(jnp.asarray(wrapped), tree, jnp.asarray(box)))
+    out = np.asarray(unwrap(jnp.asarray(wrapped), tree, jnp.asarray(box)))
     offset = out - gv.vertices
     assert np.allclose(offset, offset[0], atol=1e-12)          # one rigid translation
     assert np.allclose(np.mod(offset[0] - [0.3, 6.9, 16.8] + 1e-9, box), 0.0, atol=1e-6)

@@ -33,6 +33,7 @@ import numpy as np
 
 from dpdjax.dpd import noise as _noise
 from dpdjax.dpd.species import DPDParameters
+from dpdjax.geometry import minimum_image
 
 __all__ = ["PairTerms", "minimum_image", "pair_terms", "scatter_pair_forces", "dpd_forces"]
 
@@ -70,11 +71,6 @@ class PairTerms(NamedTuple):
         """``[P, 3]`` force on i of each pair (``magnitude`` defaults to `total`)."""
         m = self.total() if magnitude is None else magnitude
         return (m * self.inverse_distance)[:, None] * self.separation
-
-
-def minimum_image(separation: jax.Array, box: jax.Array) -> jax.Array:
-    """``[..., 3]`` periodic minimum-image vector of ``separation`` in an orthorhombic box."""
-    return separation - box * jnp.round(separation / box)
 
 
 def _pair_table(table: jax.Array, si: jax.Array | None, sj: jax.Array | None, dtype):

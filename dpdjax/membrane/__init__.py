@@ -9,7 +9,9 @@ from .energy import MembraneModel, energy_terms, membrane_energy, membrane_force
 from .kantor import kantor_energy
 from .lim import cst_energy, deformation_gradient, invariants, lim_energy
 from .orthotropic import anisotropic_energy, axis_invariants, orthotropic_energy
-from .penalties import area_penalty, enclosed_volume, surface_area, volume_penalty
+from dpdjax.geometry import enclosed_volume, surface_area
+
+from .penalties import area_penalty, volume_penalty
 from .reference import MembraneParams, Reference, dihedral_angles, reference_geometry
 
 __all__ = [
