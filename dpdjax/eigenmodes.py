@@ -6,7 +6,7 @@ S33) at the reference shape, computed by JAX:
 * ``method="dense"``: ``jax.hessian`` (``[3n, 3n]``), then ``scipy.linalg.eigh`` of
   the mass-weighted matrix: every mode, fine up to ~1,000 vertices;
 * ``method="sparse"``: the exact sparse Hessian from Hessian-vector products on a
-  distance-2 colouring of the mesh (:func:`dpdjax.quasistatic.sparse_hessian`), then
+  distance-2 colouring of the mesh (:func:`dpdjax.mechanics.linalg.sparse_hessian`), then
   shift-invert Lanczos (``scipy.sparse.linalg.eigsh``) for the lowest ``k`` modes.
 
 The mass is lumped: vertex ``i`` carries ``rho_s h A_i`` with ``A_i`` a third of the
@@ -34,7 +34,9 @@ import scipy.linalg
 
 from .membrane import MembraneModel, MembraneParams, membrane_energy, reference_geometry
 from .mesh.core import Mesh
-from .quasistatic import hessian_pattern, lowest_eigenpairs, rigid_body_modes, sparse_hessian
+from .geometry import vertex_area_shares
+from .mechanics.linalg import (hessian_products, lowest_eigenpairs, membrane_pattern,
+                               rigid_body_modes, sparse_hessian)
 from .units import UnitSet
 
 __all__ = ["Modes", "lumped_mass", "stiffness", "eigenmodes", "classify_cylinder_modes",
@@ -76,12 +78,7 @@ class Modes:
 
 def lumped_mass(mesh: Mesh, shell_density: float, thickness: float) -> np.ndarray:
     """``[n]`` vertex masses rho_s h A_i (A_i: a third of the adjacent triangles' area)."""
-    x1, x2, x3 = (mesh.vertices[mesh.triangles[:, k]] for k in range(3))
-    area = 0.5 * np.linalg.norm(np.cross(x2 - x1, x3 - x1), axis=1)
-    share = np.zeros(mesh.n_vertices)
-    for k in range(3):
-        np.add.at(share, mesh.triangles[:, k], area / 3.0)
-    return shell_density * thickness * share
+    return shell_density * thickness * vertex_area_shares(mesh.vertices, mesh.triangles)
 
 
 def stiffness(mesh: Mesh, params: MembraneParams, model: MembraneModel = MembraneModel(),
@@ -96,13 +93,8 @@ def stiffness(mesh: Mesh, params: MembraneParams, model: MembraneModel = Membran
 
     if method == "dense":
         return np.asarray(jax.jit(jax.hessian(energy))(x))
-    grad = jax.grad(energy)
-    batch = jax.jit(lambda y, seeds: jax.lax.map(
-        lambda s: jax.jvp(grad, (y,), (s,))[1], seeds))
-    dense = ref.axis_vertices if (model.elasticity == "orthotropic"
-                                  and ref.axis_vertices is not None) else ()
-    pattern = hessian_pattern(mesh.triangles, mesh.dihedrals, mesh.n_vertices, dense)
-    return sparse_hessian(batch, x, pattern)
+    batch = jax.jit(hessian_products(jax.grad(energy)))
+    return sparse_hessian(batch, x, membrane_pattern(mesh, ref, model))
 
 
 def eigenmodes(mesh: Mesh, params: MembraneParams, model: MembraneModel = MembraneModel(),

@@ -16,6 +16,10 @@ Two ways to get the gradient of a loss with respect to the parameters theta:
 * **Dynamic (differentiating the integrator).** :func:`checkpointed_rollout` runs
   ``n_steps`` of any step function under ``lax.scan`` with ``jax.checkpoint`` on
   chunks, so reverse-mode memory grows like ``sqrt(n_steps)`` instead of ``n_steps``.
+  The simulator's form of the same scheme, over its compiled chunks and with their
+  reports, is `dpdjax.simulate.rollout`. On the chaotic coupled run (shell in DPD water)
+  the trajectory derivative diverges; `dpdjax.fit_cases.DynamicShellCase` differentiates
+  the time average by the fluctuation formula instead.
 
 The optimiser is scipy's L-BFGS-B (:func:`minimize`), optionally in log space for
 positive parameters; it keeps the best parameters seen and stops cleanly when the loss

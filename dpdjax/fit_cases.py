@@ -1,22 +1,31 @@
 """Simulated experiments whose outcome is differentiable in the membrane parameters.
 
-Each case turns named parameters (MembraneParams field names, e.g. ``area_modulus``)
-into a loss and its gradient (:meth:`value_and_grad`), ready for
-:func:`dpdjax.fit.minimize`:
+Each case turns named parameters (`MembraneParams` field names, e.g. ``area_modulus``)
+into a loss and its gradient (``value_and_grad(values) -> (loss, {name: dloss/dname})``),
+ready for `dpdjax.fit.minimize`; ``measure(values)`` gives the measured quantities.
 
-* :class:`SheetCase` (S3.1): stretch a flat sheet (m = e_x) along x and y by consistent
-  edge tractions and shear it by an affine boundary displacement; measure E_l, nu_lt,
-  E_t and G as the SI does (strains from the side positions, shear stress from the
-  reaction on the top side). Gradient: adjoint of each equilibrium.
-* :class:`NonlinearSheetCase`: an equibiaxial large-strain stress-strain curve of an
-  isotropic S9 sheet, to fit the nonlinear a3, a4 (equibiaxial strain has beta = 0, so
-  the curve probes K_a, a3, a4 only).
-* :class:`GasVesicleCase` (S3.3): stretch a GV along its axis (S74) and twist its ends
-  by +-theta/2 (Fig. S7), measuring E_l and G as ``experiments/gv_mechanics.py`` does.
-* :class:`DynamicShellCase`: a shell in DPD water (the coupled run) under a pressure
-  ramp; the loss compares its loaded volume, averaged over time and an ensemble of
-  seeds, with an independently measured target. Gradient: the fluctuation formula of
-  the time average (the trajectory derivative diverges on this system's chaos).
+* `SheetCase` (S3.1): stretch a flat sheet (m = e_x) along x and y by consistent edge
+  tractions and shear it by an affine boundary displacement; measure E_l, nu_lt, E_t and
+  G as the SI does (strains from the side positions, shear stress from the reaction on
+  the top side).
+* `NonlinearSheetCase`: an equibiaxial large-strain stress-strain curve of an isotropic
+  S9 sheet, to fit the nonlinear a3, a4 (equibiaxial strain has beta = 0, so the curve
+  probes K_a, a3, a4 only).
+* `GasVesicleCase` (S3.3): stretch a GV along its axis (S74) and twist its ends by
+  +-theta/2 (Fig. S7), measuring E_l and G as ``experiments/gv_mechanics.py`` does.
+
+  These three are quasi-static: each experiment is an equilibrium of `dpdjax.quasistatic`
+  and its gradient is the adjoint of that equilibrium
+  (`dpdjax.fit.make_equilibrium_gradient`, one sparse LU solve), never an unrolled
+  minimiser. They need float64 (``jax.config.update("jax_enable_x64", True)`` before
+  building a case): the small-strain loads sit ~1e6 above the float64 force round-off
+  and would be lost in float32's; a case refuses to build without it.
+* `DynamicShellCase`: a shell in DPD water (the coupled run, `dpdjax.runner`) under a
+  ``pressure`` load; the loss compares its volume, averaged over a time window and an
+  ensemble of seeds, with the same observable measured with other seeds at the target
+  parameters. Gradient: the fluctuation formula of the time average (the trajectory
+  derivative, `dpdjax.simulate.rollout`, diverges on this system's chaos). It runs in
+  the config's ``run.dtype``.
 """
 
 from __future__ import annotations
@@ -36,11 +45,25 @@ from .membrane import MembraneModel, MembraneParams
 from .mesh import gas_vesicle, sheet
 
 __all__ = ["SheetCase", "NonlinearSheetCase", "GasVesicleCase", "DynamicShellCase",
-           "params_with", "sheet_moduli_for"]
+           "params_with", "require_x64", "sheet_moduli_for"]
+
+
+def require_x64(what: str) -> None:
+    """Raise unless jax computes in float64 (the quasi-static cases' precondition).
+
+    Raises:
+      RuntimeError: ``jax_enable_x64`` is off, naming the call that turns it on.
+    """
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError(
+            f"{what}: needs float64, and jax is in float32 (jax_enable_x64 is off); call "
+            'jax.config.update("jax_enable_x64", True) at the start of the program, '
+            "before any array is made")
 
 
 def params_with(base: MembraneParams, values: Mapping) -> MembraneParams:
-    """``base`` with the named fields replaced (values may be traced)."""
+    """``base`` with the named fields replaced (values may be traced), in float64."""
+    require_x64("fit_cases.params_with")
     unknown = set(values) - set(MembraneParams._fields)
     if unknown:
         raise ValueError(f"unknown parameter(s) {sorted(unknown)}; allowed: "
@@ -152,6 +175,7 @@ class SheetCase(_EquilibriumCase):
 
     def __init__(self, targets: Mapping, base: MembraneParams = MembraneParams(), *,
                  size=(8.0, 4.0), edge_length=0.5, strain=1e-3):
+        require_x64("SheetCase")
         self.targets = dict(targets)
         self.base = base
         mesh = sheet(size[0], size[1], edge_length)
@@ -227,6 +251,7 @@ class NonlinearSheetCase(_EquilibriumCase):
 
     def __init__(self, base: MembraneParams, strains: Sequence[float], *,
                  size=(4.0, 4.0), edge_length=0.5, targets: Mapping | None = None):
+        require_x64("NonlinearSheetCase")
         self.base = base
         self.strains = list(strains)
         mesh = sheet(size[0], size[1], edge_length)
@@ -280,6 +305,7 @@ class GasVesicleCase(_EquilibriumCase):
 
     def __init__(self, targets: Mapping, base: MembraneParams, *, diameter=4.0,
                  height=14.3, cone_height=2.1, edge_length=0.8, strain=1e-3):
+        require_x64("GasVesicleCase")
         self.targets = dict(targets)
         self.base = base
         mesh = gas_vesicle(diameter, height, cone_height, edge_length=edge_length)

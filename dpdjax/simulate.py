@@ -56,6 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dpdjax import geometry, integrate, observables
+from dpdjax._pytree import dataclass_pytree as _dataclass_pytree
 from dpdjax import membrane as mb
 from dpdjax import shell_observables as so
 from dpdjax.dpd import cell_list as _cell_list
@@ -70,12 +71,6 @@ __all__ = ["Params", "State", "Report", "Shell", "Simulator", "rollout", "cast_p
 # What a chunk records every ``sample_every`` steps: nothing, the fluid observables
 # (`Simulator.fluid_sample`), or the coupled-run observables (`Simulator.coupled_sample`).
 SAMPLES = (None, "fluid", "coupled")
-
-
-def _dataclass_pytree(cls, meta=()):
-    data = [f.name for f in dataclasses.fields(cls) if f.name not in meta]
-    jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(meta))
-    return cls
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,9 +20,9 @@ with the analytic line.
   30, dV/V ~ 2e-2, where the comparison is sharp).
 * **GV stretching** (S74, S75). ``configs/dynamic_gv.toml`` (Table S3 GV, coarse mesh):
   tweezers forces +-F along the axis on the cap groups (equal shares), F taken through
-  0 and ``GV_STRAINS`` x (2 pi R_0 E_l) in one run by smooth ramps (`ScheduledTweezers`;
-  a step would ring in the axial mode and heat the fluid), each level held and
-  averaged. The axial and hoop strains of the middle half of the cylinder (frames every
+  0 and ``GV_STRAINS`` x (2 pi R_0 E_l) in one run by smooth ramps
+  (`dpdjax.protocols.ScheduledLoad`; a step would ring in the axial mode and heat the
+  fluid), each level held and averaged. The axial and hoop strains of the middle half of the cylinder (frames every
   chunk, the estimator of ``gv_mechanics.py`` in the GV's own principal-axis frame),
   taken as changes from the F = 0 level, give per force the secant E_l = sigma /
   d eps_zz (S74, sigma = F / (2 pi R_0)) and nu_lt = -d eps_phiphi / d eps_zz (S75),
@@ -197,28 +197,6 @@ class StageRecord:
     steps_per_second: float
 
 
-class _Recorder:
-    """The writer interface of `Job.advance`, keeping everything in memory."""
-
-    def __init__(self, frame_fn=None):
-        self.series: dict[str, list] = {}
-        self.frames: list = []
-        self.frame_fn = frame_fn
-
-    def append_observables(self, obs):
-        for key, value in obs.items():
-            value = np.asarray(value)
-            if value.ndim == 1:
-                self.series.setdefault(key, []).append(value)
-
-    def append_leaks(self, step, counts):
-        pass
-
-    def write_frame(self, job, state):
-        if self.frame_fn is not None:
-            self.frames.append((int(state.step), self.frame_fn(job, state)))
-
-
 def run_stages(base, stages, work: pathlib.Path, frame_fn=None, log=print):
     """Run ``stages`` back to back on one system.
 
@@ -252,7 +230,7 @@ def run_stages(base, stages, work: pathlib.Path, frame_fn=None, log=print):
             job = Job(dataclasses.replace(system, config=config))
             state = job.restore(io.read_checkpoint(ckpt))
         start = int(state.step)
-        recorder = _Recorder(frame_fn)
+        recorder = io.MemoryWriter(frame_fn)
         t0 = time.perf_counter()
         result = job.advance(state, steps, writer=recorder)
         wall = time.perf_counter() - t0
@@ -260,7 +238,7 @@ def run_stages(base, stages, work: pathlib.Path, frame_fn=None, log=print):
             raise RuntimeError(f"stage {label}: {result.reason}: {result.message}")
         io.write_checkpoint(ckpt, job, result.state)
         leaks = {k: v for k, v in job.leak_count(result.state).items() if k != "leaked"}
-        series = {k: np.concatenate(v) for k, v in recorder.series.items()}
+        series = recorder.series()
         records.append(StageRecord(label, start, steps, (start + skip, start + steps),
                                    series, recorder.frames, leaks, wall,
                                    result.steps_per_second))
@@ -459,45 +437,6 @@ def emb_compression(case: str, work: pathlib.Path, log=print, integrator=None) -
 
 
 # ------------------------------------------------------------------ GV stretching
-@dataclasses.dataclass(frozen=True, eq=False)
-class ScheduledTweezers(protocols.Tweezers):
-    """`protocols.Tweezers` whose force follows a smooth staircase in the step (S3.3).
-
-    ``force_at(step) = levels[0] + sum_k (levels[k] - levels[k-1]) s(u_k)``, with
-    ``u_k`` going from 0 to 1 over ``ramps[k-1] = (first, last)`` step and ``s(u) = (1 -
-    cos(pi u)) / 2``: a ramp with a continuous rate excites the axial mode far less than
-    a linear one, and a step would ring (period ~0.03 tau, decay ~0.1-0.3 tau, measured)
-    and dissipate half the work of the force as heat (k_BT 1.0 -> 1.4 in the quick box).
-    The constant ``force`` of the parent is the largest level (unused by `forces`).
-
-    A pytree like its parent: the force ``levels`` are leaves (of the run's
-    `dpdjax.simulate.Params`), the vertex groups and the ramps' steps static.
-    """
-
-    levels: tuple = (0.0,)
-    ramps: tuple = ()
-
-    def force_at(self, step, dtype=jnp.float64):
-        step = jnp.asarray(step).astype(dtype)
-        total = jnp.asarray(self.levels[0], dtype)
-        for (first, last), low, high in zip(self.ramps, self.levels[:-1], self.levels[1:]):
-            u = jnp.clip((step - first) / (last - first), 0.0, 1.0)
-            total = total + (high - low) * 0.5 * (1.0 - jnp.cos(jnp.pi * u))
-        return total
-
-    def forces(self, vertices, step):
-        axis = jnp.asarray(self.axis, vertices.dtype)
-        total = self.force_at(step, vertices.dtype) * (axis / jnp.linalg.norm(axis))
-        out = jnp.zeros_like(vertices)
-        out = out.at[jnp.asarray(self.top)].add(total / len(self.top))
-        return out.at[jnp.asarray(self.bottom)].add(-total / len(self.bottom))
-
-
-jax.tree_util.register_dataclass(ScheduledTweezers,
-                                 data_fields=["force", "axis", "levels"],
-                                 meta_fields=["bottom", "top", "ramps"])
-
-
 def cylinder_strains(reference, vertices, middle, top, bottom, tips) -> dict:
     """Strains of a GV shape in its own principal-axis frame (rotation-invariant).
 
@@ -569,10 +508,10 @@ def gv_stretching(case: str, strains=GV_STRAINS, log=print, integrator=None) -> 
     system, x, v = build_system(config)
     job = Job(system)
     (tweezers,) = job.params.loads
-    # the staircase replaces the config's constant force in the run's parameters, before
-    # the start (its forces at step 0) and the first chunk use them
-    scheduled = ScheduledTweezers(tweezers.bottom, tweezers.top, forces[-1], tweezers.axis,
-                                  levels=tuple(forces), ramps=tuple(ramps))
+    # the staircase scales the config's force (the largest level) in the run's parameters,
+    # before the start (its forces at step 0) and the first chunk use them
+    scheduled = protocols.ScheduledLoad(tweezers, protocols.ForceSchedule(
+        tuple(f / forces[-1] for f in forces), tuple(ramps), "smooth"))
     job.params = job.params.replace(loads=(cast_params(scheduled, job.dtype),))
     state = job.start(x, v)
     leaks0 = {k: w for k, w in job.leak_count(state).items() if k != "leaked"}
@@ -587,7 +526,7 @@ def gv_stretching(case: str, strains=GV_STRAINS, log=print, integrator=None) -> 
         return cylinder_strains(X, np.asarray(job_.sim.shell_vertices(state_.positions)),
                                 *groups)
 
-    recorder = _Recorder(frame_fn)
+    recorder = io.MemoryWriter(frame_fn)
     leak_rows = []
     t1 = time.perf_counter()
     done = 0
@@ -599,9 +538,9 @@ def gv_stretching(case: str, strains=GV_STRAINS, log=print, integrator=None) -> 
         leak_rows.append({k: w for k, w in job.leak_count(state).items() if k != "leaked"})
         log(f"  F = {forces[k]:.4g} done at step {last} ({time.perf_counter() - t1:.0f} s, "
             f"{result.steps_per_second:.1f} steps/s); T = "
-            f"{recorder.series['temperature'][-1][-1]:.3f}; leaks {leak_rows[-1]}")
+            f"{recorder.last('temperature'):.3f}; leaks {leak_rows[-1]}")
     run_wall = time.perf_counter() - t0
-    series = {k: np.concatenate(w) for k, w in recorder.series.items()}
+    series = recorder.series()
     frame_steps = np.array([s_ for s_, _ in recorder.frames])
     frames = {key: np.array([f[key] for _, f in recorder.frames])
               for key in recorder.frames[0][1]}

@@ -65,6 +65,21 @@ def test_checkpointed_rollout_gives_the_plain_gradient():
         fit.checkpointed_rollout(step, x0, 10, chunk=3)
 
 
+def test_quasi_static_cases_refuse_float32():
+    # the cases need float64 (fit_cases docstring); without it they say how to turn it
+    # on instead of fitting round-off. Checked before any array is made, so toggling the
+    # flag here leaves no float32 array behind for the other tests.
+    jax.config.update("jax_enable_x64", False)
+    try:
+        for build in (lambda: fit_cases.SheetCase(SHEET_TARGETS),
+                      lambda: fit_cases.params_with(MembraneParams(), {"area_modulus": 1.0})):
+            with pytest.raises(RuntimeError, match=r'jax.config.update\("jax_enable_x64", '
+                                                   r'True\)'):
+                build()
+    finally:
+        jax.config.update("jax_enable_x64", True)
+
+
 @functools.cache
 def _sheet_case(strain, size=(8.0, 4.0)):
     return fit_cases.SheetCase(SHEET_TARGETS, strain=strain, size=size)

@@ -1,4 +1,5 @@
-"""Couette flow at an EMB-spaced wall (experiments/no_slip.py --quick), ~1 min on 2 cores.
+"""Couette flow at an EMB-spaced wall (`dpdjax.couette.QUICK`, the quick run of
+experiments/no_slip.py), ~1 min on 2 cores.
 
 The full runs of the experiment (README, ``out/no_slip/``) measured the slip length b
 at ``a_ws = 100`` with 30 tau of sampling:
@@ -22,37 +23,28 @@ Both also check what the measurement rests on: no water bead crosses a wall, the
 beads move ballistically, and the water stays at k_BT = 1.
 """
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
+import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).parents[1] / "experiments" / "no_slip.py"
+from dpdjax import couette
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("no_slip", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("no_slip", module)  # dataclasses resolve annotations through it
-    spec.loader.exec_module(module)
-    return module
+# seed 0: the experiment's first run (its --seed default), whose numbers the docstrings
+# quote
+@pytest.fixture(scope="module")
+def default_report():
+    spec = couette.QUICK.replace(initial_slip=0.0)
+    result, setup = couette.run_couette(couette.GAMMA_WS, spec, seed=0)
+    return {"spec": spec, "setup": setup, "runs": [result]}
 
 
 @pytest.fixture(scope="module")
-def default_report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("no_slip_defaults")
-    report = _module().main(["--quick", "--initial-slip", "0", "--out", str(out)])
-    assert (out / "no_slip.json").exists() and (out / "no_slip.png").exists()
-    return report
-
-
-@pytest.fixture(scope="module")
-def earlier_report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("no_slip_earlier")
-    return _module().main(["--quick", "--gammas", "20", "--kernel-power-ws", "1",
-                           "--a-ws", "100", "--out", str(out)])
+def earlier_report():
+    spec = couette.QUICK.replace(kernel_power_ws=1.0, a_ws=100.0)
+    result, setup = couette.run_couette(20.0, spec, seed=0)
+    return {"spec": spec, "setup": setup, "runs": [result]}
 
 
 @pytest.fixture(params=["default_report", "earlier_report"])
@@ -81,7 +73,7 @@ def test_water_temperature(any_report):
 
 def test_defaults_give_no_slip(default_report):
     run = default_report["runs"][0]
-    assert default_report["kernel_power_ws"] == 0.25 and run["gamma_ws"] == 50.0
+    assert default_report["spec"].kernel_power_ws == 0.25 and run["gamma_ws"] == 50.0
     b, error = run["b_profile"], run["b_profile_error"]
     assert error > 0 and math.isfinite(b)
     # No-slip: the hydrodynamic boundary within 0.5 r_c of the bead plane (the first fluid
@@ -94,11 +86,43 @@ def test_defaults_give_no_slip(default_report):
 
 def test_earlier_parameters_are_far_from_no_slip(earlier_report):
     run = earlier_report["runs"][0]
-    width = earlier_report["wall_to_wall_distance"]
+    width = earlier_report["setup"].width
     friction, error = run["friction"], run["friction_error"]
     assert error > 0 and math.isfinite(friction)
     # The viscosity is the kinetic-theory value here (the quick run's bulk shear rate is
     # too small to measure it); the full run's measured viscosity is within ~10 % of it.
-    eta = earlier_report["viscosity_kinetic_theory"]
+    eta = couette.kinetic_theory_viscosity(k=earlier_report["spec"].kernel_power)
     smallest_slip = eta / (friction + 3 * error)
     assert smallest_slip > width, (friction, error, smallest_slip)
+
+
+def test_profile_analysis_recovers_a_constructed_slip_length():
+    # Synthetic samples, no run: each channel's bins hold the Couette profile of slip
+    # length b, U_l + (U_u - U_l) (zeta + b) / (H + 2 b), and the walls feel the Navier
+    # force -lambda A sum_faces (U_w - v(z_w)). The fits are least squares of an exact
+    # line and the friction a ratio of exact means: round-off (1e-9 relative, sums of
+    # ~60 bins of O(1) values) is all that separates them from b and lambda.
+    spec = couette.QUICK
+    setup = couette.build(couette.GAMMA_WS, spec, seed=0)
+    n_bins = int(round(setup.box[2] / spec.bin_width))
+    centres = (np.arange(n_bins) + 0.5) * setup.box[2] / n_bins
+    channel, zeta = couette.channel_coordinate(centres, setup)
+    b, lam, width, u = 0.7, 1.3, setup.width, setup.u_walls
+    lower = np.where(channel == 0, u[0], u[1])
+    upper = np.where(channel == 0, u[1], u[0])
+    v = lower + (upper - lower) * (zeta + b) / (width + 2 * b)
+    count = np.tile(np.full(n_bins, 10.0), (4, 1))
+    samples = {"count": count, "vx": count * v}
+    fits, bulk = couette.profile_fits(setup, samples, spec.fit_margin, n_bins)
+    assert bulk.sum() > 10 and not bulk[np.abs(zeta) < spec.fit_margin].any()
+    for c, (lo, up) in enumerate(((0, 1), (1, 0))):
+        v_low, slope, v_up = fits[c, :, 0]
+        assert slope == pytest.approx((u[up] - u[lo]) / (width + 2 * b), rel=1e-9)
+        # b = n (v_line(z_w) - U_w) / s, n = +1 below the fluid, -1 above
+        assert (v_low - u[lo]) / slope == pytest.approx(b, rel=1e-9)
+        assert -(v_up - u[up]) / slope == pytest.approx(b, rel=1e-9)
+    slip_a = (u[0] - fits[0, 0]) + (u[0] - fits[1, 2])
+    slip_b = (u[1] - fits[0, 2]) + (u[1] - fits[1, 0])
+    force = np.stack([-lam * setup.area * slip_a, -lam * setup.area * slip_b], 1)
+    friction = couette.wall_friction(setup, fits, force)
+    np.testing.assert_allclose(friction, lam, rtol=1e-9)

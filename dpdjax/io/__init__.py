@@ -4,6 +4,7 @@
   `dpdjax.io.hdf5`), with an XDMF index beside it (`dpdjax.io.xdmf`).
 * `write_checkpoint` / `read_checkpoint`: the full dynamic state and the neighbor list's
   reference positions, enough for a bit-identical restart in float64.
+* `MemoryWriter`: the same writer interface, kept in memory (experiments, tests).
 * `check_writable`: the never-overwrite-without-force rule, checked before a run starts.
 """
 
@@ -16,9 +17,11 @@ from dpdjax.io.hdf5 import (
     summarize,
     write_checkpoint,
 )
+from dpdjax.io.memory import MemoryWriter
 from dpdjax.io.xdmf import write_xdmf
 
 __all__ = [
+    "MemoryWriter",
     "OutputError",
     "TrajectoryWriter",
     "check_writable",
