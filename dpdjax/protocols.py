@@ -20,6 +20,9 @@
     zero (a pure couple); the torques needed to sustain the twist are observables
     (``torque_bottom``, ``torque_top``), giving ``sigma_phi r`` of Fig. S7.
   - `ConstantForce`: a total force spread evenly over a group.
+  - `ScheduledLoad`: a `Tweezers` or `ConstantForce` whose magnitude follows a
+    `ForceSchedule` in the step (levels joined by linear or smooth ramps), e.g. the
+    force staircase of ``experiments/dynamic_mechanics.py``.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dpdjax._pytree import dataclass_pytree as _pytree
 from dpdjax.dpd.species import DPDParameters
 
 __all__ = [
@@ -41,6 +45,8 @@ __all__ = [
     "Tweezers",
     "Torsion",
     "ConstantForce",
+    "ForceSchedule",
+    "ScheduledLoad",
     "make_loads",
     "pole_groups",
 ]
@@ -53,12 +59,6 @@ GROOT_WARREN_ALPHA = 0.101
 def eos_pressure(a_ww, density, kT=1.0, alpha=GROOT_WARREN_ALPHA):
     """Groot-Warren equation of state ``p = rho k_BT + alpha a rho^2`` (main text Eq. 5)."""
     return density * kT + alpha * a_ww * density**2
-
-
-def _pytree(cls, meta):
-    """Register a frozen dataclass as a pytree: ``meta`` fields static, the rest leaves."""
-    data = [f.name for f in dataclasses.fields(cls) if f.name not in meta]
-    return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(meta))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -243,6 +243,86 @@ class ConstantForce:
 _pytree(ConstantForce, ["group"])
 
 
+# A smooth ramp s(u) = (1 - cos(pi u)) / 2 has a continuous rate at both ends: it excites
+# a shell's slow modes far less than a linear ramp, and a step rings them (the GV's axial
+# mode, period ~0.03 tau, decay 0.1-0.3 tau, measured in experiments/dynamic_mechanics.py).
+RAMP_SHAPES = ("smooth", "linear")
+
+
+@dataclasses.dataclass(frozen=True)
+class ForceSchedule:
+    """A dimensionless magnitude ``m(step)``: ``levels[0]``, then from ``levels[k-1]`` to
+    ``levels[k]`` over ``ramps[k-1] = (first, last)`` steps, held between ramps.
+
+    ``m(step) = levels[0] + sum_k (levels[k] - levels[k-1]) s(u_k)``, ``u_k = clip((step
+    - first) / (last - first), 0, 1)``, ``s(u) = u`` (``"linear"``) or ``(1 - cos(pi u)) /
+    2`` (``"smooth"``). In steps, not tau, as the loads' ``forces(vertices, step)``: a
+    function of the step alone, so a restart replays it exactly.
+
+    A pytree: the ``levels`` are leaves (differentiable, sweepable), the ramps' steps and
+    the shape static.
+    """
+
+    levels: tuple
+    ramps: tuple = ()
+    shape: str = "smooth"
+
+    def __post_init__(self):
+        if self.shape not in RAMP_SHAPES:
+            raise ValueError(f"ForceSchedule.shape: {self.shape!r}; allowed: "
+                             f"{', '.join(RAMP_SHAPES)}")
+        if len(self.ramps) != len(self.levels) - 1:
+            raise ValueError(f"ForceSchedule.ramps: {len(self.ramps)} ramp(s) for "
+                             f"{len(self.levels)} levels; allowed: one ramp between two "
+                             "levels")
+        ends = [s for ramp in self.ramps for s in ramp]
+        if any(b <= a for a, b in zip(ends, ends[1:])):
+            raise ValueError(f"ForceSchedule.ramps: {list(self.ramps)}; allowed: ramps "
+                             "(first, last) with first < last, in order, not overlapping")
+
+    def at(self, step, dtype=None) -> jax.Array:
+        """``m(step)`` (``step`` may be traced; ``dtype`` defaults to jax's float)."""
+        step = jnp.asarray(step).astype(dtype or jnp.result_type(float))
+        total = jnp.asarray(self.levels[0], step.dtype)
+        for (first, last), low, high in zip(self.ramps, self.levels[:-1], self.levels[1:]):
+            u = jnp.clip((step - first) / (last - first), 0.0, 1.0)
+            if self.shape == "smooth":
+                u = 0.5 * (1.0 - jnp.cos(jnp.pi * u))
+            total = total + (high - low) * u
+        return total
+
+
+_pytree(ForceSchedule, ["ramps", "shape"])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ScheduledLoad:
+    """A force load scaled by a schedule: ``schedule.at(step) x load.forces(...)``.
+
+    ``load`` is a `Tweezers` or a `ConstantForce` (forces proportional to their
+    ``force``); the schedule's levels are multiples of that force (levels ``(0, 0.5, 1)``
+    take a `Tweezers` of ``force = F`` from 0 to F/2 to F). Observables are the load's.
+    A pytree of the two pytrees.
+    """
+
+    load: Tweezers | ConstantForce
+    schedule: ForceSchedule
+
+    def __post_init__(self):
+        if isinstance(self.load, (Torsion, ScheduledLoad)):
+            raise TypeError(f"ScheduledLoad.load: {type(self.load).__name__}; allowed: "
+                            "Tweezers, ConstantForce (forces proportional to a magnitude)")
+
+    def forces(self, vertices: jax.Array, step) -> jax.Array:
+        return self.schedule.at(step, vertices.dtype) * self.load.forces(vertices, step)
+
+    def observe(self, vertices: jax.Array) -> dict:
+        return self.load.observe(vertices)
+
+
+_pytree(ScheduledLoad, [])
+
+
 def _group(mesh, name: str, where: str) -> np.ndarray:
     if name not in mesh.groups:
         raise ValueError(f"{where}: unknown vertex group {name!r}; allowed: "
@@ -263,34 +343,29 @@ def make_loads(config, shell) -> tuple[PressureSchedule | None, list]:
     pressure, loads = None, []
     for n, load in enumerate(config.loads):
         where = f"load[{n}]"
-        kind = load["type"]
-        if kind == "pressure":
+        if load.type == "pressure":
             if pressure is not None:
                 raise ValueError(f"{where}.type: a second pressure load; allowed: one")
-            pressure = PressureSchedule(load["schedule"], load["a_start"], load["a_end"],
-                                        load["amplitude"], load["period"], load["t_start"],
-                                        load["t_end"])
+            pressure = PressureSchedule(load.schedule, load.a_start, load.a_end,
+                                        load.amplitude, load.period, load.t_start, load.t_end)
             continue
         mesh = shell.mesh
-        axis = np.asarray(load.get("axis", (0.0, 0.0, 1.0)), float)
-        if kind == "tweezers":
-            if load["groups"] is None:
-                bottom, top = pole_groups(mesh.vertices, axis, load["fraction"])
-            else:
-                if len(load["groups"]) != 2:
-                    raise ValueError(f"{where}.groups: {list(load['groups'])}; allowed: two "
-                                     "group names")
-                bottom, top = (_group(mesh, g, f"{where}.groups") for g in load["groups"])
-            loads.append(Tweezers(_indices(bottom), _indices(top), float(load["force"]), axis))
-        elif kind == "torsion":
-            if len(load["groups"]) != 2:
-                raise ValueError(f"{where}.groups: {list(load['groups'])}; allowed: two "
-                                 "group names")
-            bottom, top = (_group(mesh, g, f"{where}.groups") for g in load["groups"])
+        if load.type == "force":
+            loads.append(ConstantForce(_indices(_group(mesh, load.group, f"{where}.group")),
+                                       np.asarray(load.force, float)))
+            continue
+        axis = np.asarray(load.axis, float)
+        if load.type == "tweezers" and load.groups is None:
+            bottom, top = pole_groups(mesh.vertices, axis, load.fraction)
+        else:
+            if len(load.groups) != 2:
+                raise ValueError(f"{where}.groups: {list(load.groups)}; allowed: two group "
+                                 "names")
+            bottom, top = (_group(mesh, g, f"{where}.groups") for g in load.groups)
+        if load.type == "tweezers":
+            loads.append(Tweezers(_indices(bottom), _indices(top), float(load.force), axis))
+        else:
             loads.append(Torsion(_indices(bottom), _indices(top), np.asarray(mesh.vertices),
-                                 float(load["angle"]), float(load["stiffness"]),
+                                 float(load.angle), float(load.stiffness),
                                  axis / np.linalg.norm(axis)))
-        elif kind == "force":
-            loads.append(ConstantForce(_indices(_group(mesh, load["group"], f"{where}.group")),
-                                       np.asarray(load["force"], float)))
     return pressure, loads

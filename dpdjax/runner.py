@@ -84,9 +84,9 @@ def build(system: System, sample_every: int | None = None, sample="coupled"
         shell = Shell(s.n_vertices, s.tree, s.model, np.asarray(s.axis, float))
         membrane, reference = s.params, s.reference
     sim = Simulator(system.params, system.box, system.species, shell=shell,
-                    sample=sample, sample_every=int(sample_every or cfg.run["sample_every"]),
-                    substeps=int(cfg.run["substeps"]), **options)
-    params = Params(dpd=system.params, dt=float(cfg.run["dt"]), membrane=membrane,
+                    sample=sample, sample_every=int(sample_every or cfg.run.sample_every),
+                    substeps=int(cfg.run.substeps), **options)
+    params = Params(dpd=system.params, dt=float(cfg.run.dt), membrane=membrane,
                     reference=reference, pressure=pressure, loads=tuple(loads))
     return sim, cast_params(params, system.dtype)
 
@@ -117,9 +117,9 @@ class Job:
         self.system = system
         self.config = cfg
         self.dtype = system.dtype
-        self.dt = float(cfg.run["dt"])
-        self.chunk_steps = int(chunk_steps or cfg.run["chunk_steps"])
-        self.sample_every = int(sample_every or cfg.run["sample_every"])
+        self.dt = float(cfg.run.dt)
+        self.chunk_steps = int(chunk_steps or cfg.run.chunk_steps)
+        self.sample_every = int(sample_every or cfg.run.sample_every)
         self.box = np.asarray(system.box, float)
         self.sim, self.params = build(system, self.sample_every)
         self.replicas = None if replicas is None else int(replicas)
@@ -146,17 +146,17 @@ class Job:
         With ``run.equilibrate_steps > 0`` the fluid positions are first relaxed around
         the fixed shell (`relax_fluid`); the velocities are kept.
         """
-        if self.config.run["equilibrate_steps"] > 0:
+        if self.config.run.equilibrate_steps > 0:
             t0 = time.perf_counter()
             log.info("relaxation: %d fluid steps at dt = %g around the fixed shell ...",
-                     self.config.run["equilibrate_steps"], self.config.run["equilibrate_dt"])
+                     self.config.run.equilibrate_steps, self.config.run.equilibrate_dt)
             positions = self.relax_fluid(positions)
             log.info("relaxation: done (%.1f s)", time.perf_counter() - t0)
         t0 = time.perf_counter()
         x = jnp.asarray(positions, self.dtype)
         v = jnp.asarray(velocities, self.dtype)
         self._set_leak_capacity(np.asarray(positions))
-        seed = self.config.system["seed"]
+        seed = self.config.system.seed
         if self.replicas is not None:
             x, v = (jnp.broadcast_to(a, (self.replicas,) + a.shape) for a in (x, v))
             seed = seed + np.arange(self.replicas)
@@ -176,7 +176,7 @@ class Job:
         self.bounds = bounds
         log.info("time-step bounds (%.1f s): %s", time.perf_counter() - t0,
                  bounds.describe(self.dt))
-        if self.config.run["stability_check"]:
+        if self.config.run.stability_check:
             check_step(bounds, self.dt)
         return bounds
 
@@ -207,8 +207,8 @@ class Job:
             (leak count > 0): nothing would be left of the start.
         """
         run = self.config.run
-        steps = int(run["equilibrate_steps"] if steps is None else steps)
-        dt = float(run["equilibrate_dt"] if dt is None else dt)
+        steps = int(run.equilibrate_steps if steps is None else steps)
+        dt = float(run.equilibrate_dt if dt is None else dt)
         if steps < 1:
             raise ValueError(f"relax_fluid: steps = {steps}; allowed: steps >= 1")
         system = self.system
@@ -216,8 +216,8 @@ class Job:
         chunk = min(self.chunk_steps, steps)
         driver, _, state = relax_around_fixed_shell(
             system.params, system.box, system.species, positions, steps, dt,
-            engine_options(self.config, system.params), self.config.system["seed"] + 7919,
-            float(self.config.system["kT"]), chunk, self.dtype)
+            engine_options(self.config, system.params), self.config.system.seed + 7919,
+            float(self.config.system.kT), chunk, self.dtype)
         is_shell = (system.species == system.species_id("shell") if system.shell is not None
                     else np.zeros(system.n_beads, bool))
         relaxed = np.asarray(state.positions).copy()
@@ -240,7 +240,7 @@ class Job:
             return
         vertices = np.asarray(self.sim.shell_vertices(jnp.asarray(positions)))
         size = vertices.max(0) - vertices.min(0) + 2.0
-        density = self.config.fluid["water_density"]
+        density = self.config.fluid.water_density
         n_water = int(np.sum(self.system.species == self.water_id))
         capacity = int(min(n_water, LEAK_CAPACITY_FACTOR * density * np.prod(size) + 64))
         if capacity != self.leak_capacity or self._leak_fn is None:
@@ -308,7 +308,7 @@ class Job:
         a = s.pop("conservative")                     # [n, species, species], per sample
         names = self.system.params.species
         counts = self.system.counts()
-        kT = self.config.system["kT"]
+        kT = self.config.system.kT
         box_volume = float(np.prod(self.box))
         out = {"step": steps, "time": steps * self.dt, "wall_time": np.full(n, wall)}
         dof = 3 * self.system.n_beads - 3
@@ -329,7 +329,7 @@ class Job:
         w = self.system.params.index("water")
         out["a_ww"] = a[:, w, w]
         out["pressure_eos"] = protocols.eos_pressure(
-            a[:, w, w], self.config.fluid["water_density"], kT)
+            a[:, w, w], self.config.fluid.water_density, kT)
         for key in s:
             if key not in ("unit_conservative", "dissipative_random", "kinetic",
                            "kinetic_species"):
@@ -404,11 +404,11 @@ class Job:
             obs = observed[0]
             for r, w in enumerate(writers):
                 w.append_observables(observed[r])
-                if step % run["leak_every"] == 0 and self.nv:
+                if step % run.leak_every == 0 and self.nv:
                     w.append_leaks(step, self.leak_count(self.replica(state, r)))
-                if step % run["frame_every"] == 0:
+                if step % run.frame_every == 0:
                     w.write_frame(self, self.replica(state, r))
-            if checkpoint is not None and step % run["checkpoint_every"] == 0:
+            if checkpoint is not None and step % run.checkpoint_every == 0:
                 checkpoint(state)
             rate = (step - step_first) / (now - t_first) if now > t_first else float("nan")
             if progress is not None:
@@ -422,6 +422,6 @@ class Job:
                 break
         rate = ((step - step_first) / (time.perf_counter() - t_first)
                 if t_first is not None and step > step_first else float("nan"))
-        if checkpoint is not None and step % run["checkpoint_every"]:
+        if checkpoint is not None and step % run.checkpoint_every:
             checkpoint(state)
         return RunResult(state, reason, message, rate)

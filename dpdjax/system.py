@@ -183,17 +183,18 @@ class System:
 # ------------------------------------------------------------------ building blocks
 def make_shell_mesh(config: Config) -> meshlib.Mesh:
     """The stress-free shell mesh of a config, centred on the origin (host)."""
-    kind, shell = config.system["shell"], config.shell
-    if shell["mesh_file"] is not None:
-        surface = meshlib.read_mesh(shell["mesh_file"])
-        surface = surface.with_vertices(surface.vertices - surface.vertices.mean(0))
-    elif kind == "emb":
-        surface = meshlib.icosphere(shell["radius"], shell["level"])
-    elif kind == "gv":
-        surface = meshlib.gas_vesicle(shell["diameter"], shell["height"],
-                                      shell["cone_height"], edge_length=shell["edge_length"])
-    else:
+    kind, shell = config.system.shell, config.shell
+    if kind not in ("emb", "gv"):
         raise ConfigError(f"system.shell: {kind!r} has no mesh; allowed: 'emb', 'gv'")
+    if shell.mesh_file is not None:
+        # read and checked (closed, inward-oriented) once, by the config's validator
+        surface = shell.mesh
+        return surface.with_vertices(surface.vertices - surface.vertices.mean(0))
+    if kind == "emb":
+        surface = meshlib.icosphere(shell.radius, shell.level)
+    else:
+        surface = meshlib.gas_vesicle(shell.diameter, shell.height, shell.cone_height,
+                                      edge_length=shell.edge_length)
     meshlib.validate(surface, closed=True)
     return surface
 
@@ -224,27 +225,27 @@ def _check_impermeable(config: Config, surface: meshlib.Mesh) -> None:
 
 
 def _shell_model(config: Config, surface: meshlib.Mesh) -> ShellModel:
-    kind, s = config.system["shell"], config.shell
+    kind, s = config.system.shell, config.shell
     orthotropic = kind == "gv"
     params = mb.MembraneParams(
-        area_modulus=s["area_modulus"], shear_modulus=s["shear_modulus"],
-        longitudinal_shear=s["longitudinal_shear"] or 0.0,
-        anisotropic_stiffness=s["anisotropic_stiffness"] or 0.0, bending=s["bending"])
+        area_modulus=s.area_modulus, shear_modulus=s.shear_modulus,
+        longitudinal_shear=s.longitudinal_shear or 0.0,
+        anisotropic_stiffness=s.anisotropic_stiffness or 0.0, bending=s.bending)
     model = mb.MembraneModel(elasticity="orthotropic" if orthotropic else "lim",
-                             bending=s["bending"] > 0, hold_axis=bool(s["hold_axis"]))
+                             bending=s.bending > 0, hold_axis=s.hold_axis)
     axis_arg = "tips" if (orthotropic and "tips" in surface.groups) else None
     reference = mb.reference_geometry(surface, axis=axis_arg)
     params = mb.MembraneParams(*(jnp.asarray(float(v)) for v in params))
-    vertex_mass = s["mass_density"] * s["thickness"] * surface.area() / surface.n_vertices
+    vertex_mass = s.mass_density * s.thickness * surface.area() / surface.n_vertices
     axis = np.array([0.0, 0.0, 1.0])
     for load in config.loads:
-        if load["type"] == "tweezers":
-            axis = np.asarray(load["axis"], float)
+        if load.type == "tweezers":
+            axis = np.asarray(load.axis, float)
     if "tips" in surface.groups:
         bottom, top = surface.groups["tips"]
         axis = surface.vertices[top] - surface.vertices[bottom]
-    centre = np.asarray(s["center"] if s["center"] is not None
-                        else 0.5 * np.asarray(config.system["box"]), float)
+    centre = np.asarray(s.center if s.center is not None
+                        else 0.5 * np.asarray(config.system.box), float)
     return ShellModel(kind, surface, reference, params, model, spanning_tree(surface),
                       float(vertex_mass), axis / np.linalg.norm(axis), centre)
 
@@ -312,9 +313,9 @@ def engine_options(config: Config, params: DPDParameters) -> dict:
         s = params.index("shell")
         if params.conservative[s, s] == 0 and params.dissipative[s, s] == 0:
             wall = ("shell",)
-    return dict(neighbor_settings=NeighborSettings(skin=config.dpd["skin"],
-                                                   builder=config.dpd["neighbor_builder"]),
-                noise=config.dpd["noise"], wall_species=wall)
+    return dict(neighbor_settings=NeighborSettings(skin=config.dpd.skin,
+                                                   builder=config.dpd.neighbor_builder),
+                noise=config.dpd.noise, wall_species=wall)
 
 
 def relax_around_fixed_shell(params: DPDParameters, box, species: np.ndarray,
@@ -377,9 +378,9 @@ def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.nda
     chunk = 50
     driver, run_params, state = relax_around_fixed_shell(
         params, box, species, np.concatenate([vertices, gas]),
-        config.fluid["gas_calibration_steps"], _CALIBRATION_DT,
+        config.fluid.gas_calibration_steps, _CALIBRATION_DT,
         engine_options(config, params),
-        config.system["seed"] + 104729, config.system["kT"], chunk)
+        config.system.seed + 104729, config.system.kT, chunk)
     tree = cKDTree(vertices, boxsize=box)
     counts = []
     for _ in range(_CALIBRATION_SNAPSHOTS):
@@ -387,7 +388,7 @@ def _calibrate_gas_count(config: Config, params: DPDParameters, vertices: np.nda
         distance, _ = tree.query(np.mod(np.asarray(state.positions[n_v:]), box))
         counts.append(int(np.sum(distance > GAS_CORE_DEPTH)))
     measured = float(np.mean(counts)) / core_volume
-    target = config.fluid["gas_density"]
+    target = config.fluid.gas_density
     info = {"initial_count": n_g, "core_volume": core_volume,
             "core_density_measured": measured,
             "core_density_error": float(np.std(counts) / np.sqrt(len(counts)) / core_volume),
@@ -413,7 +414,7 @@ def build_for_checkpoint(config: Config, checkpoint: dict
     """
     if checkpoint.get("gas_count") is not None:
         return build_system(config, gas_count=checkpoint["gas_count"])
-    fluid = dict(config.fluid, gas_calibration_steps=0)
+    fluid = dataclasses.replace(config.fluid, gas_calibration_steps=0)
     return build_system(dataclasses.replace(config, fluid=fluid))
 
 
@@ -433,10 +434,10 @@ def build_system(config: Config, gas_count: int | None = None
     from scipy.spatial import cKDTree
 
     sysc, fluid = config.system, config.fluid
-    dtype = np.dtype(config.run["dtype"])
-    box = np.asarray(sysc["box"], float)
-    rng = np.random.default_rng(sysc["seed"])
-    kind = sysc["shell"]
+    dtype = np.dtype(config.run.dtype)
+    box = np.asarray(sysc.box, float)
+    rng = np.random.default_rng(sysc.seed)
+    kind = sysc.shell
     shell = None
     t0 = time.perf_counter()
     if kind != "none":
@@ -449,13 +450,13 @@ def build_system(config: Config, gas_count: int | None = None
     else:
         vertices = np.zeros((0, 3))
 
-    water_mass = WATER_MASS_DENSITY / fluid["water_density"]
+    water_mass = WATER_MASS_DENSITY / fluid.water_density
     masses = {"water": water_mass}
     if shell is not None:
-        masses["gas"] = fluid["gas_mass_density"] / fluid["gas_density"]
+        masses["gas"] = fluid.gas_mass_density / fluid.gas_density
         masses["shell"] = shell.vertex_mass
     params = make_parameters(masses, dict(config.conservative), dict(config.dissipative),
-                             kT=sysc["kT"], kernel_power=dict(config.kernel_power))
+                             kT=sysc.kT, kernel_power=dict(config.kernel_power))
 
     def sites_for(density):
         sites = _lattice(box, LATTICE_OVERFILL * density)
@@ -466,29 +467,29 @@ def build_system(config: Config, gas_count: int | None = None
         distance, _ = cKDTree(vertices, boxsize=box).query(sites)
         return sites, inside, distance, site_volume
 
-    sites, inside, distance, site_volume = sites_for(fluid["water_density"])
-    clear = distance >= fluid["exclusion"]
-    water = _thin(sites[~inside & clear], fluid["water_density"], site_volume, rng)
+    sites, inside, distance, site_volume = sites_for(fluid.water_density)
+    clear = distance >= fluid.exclusion
+    water = _thin(sites[~inside & clear], fluid.water_density, site_volume, rng)
     parts = [vertices]
     species = [np.full(len(vertices), params.index("shell") if shell else 0)]
     gas = np.zeros((0, 3))
     if shell is not None:
-        gsites, ginside, gdistance, gvol = sites_for(fluid["gas_density"])
-        keep = ginside & (gdistance >= fluid["exclusion"])
+        gsites, ginside, gdistance, gvol = sites_for(fluid.gas_density)
+        keep = ginside & (gdistance >= fluid.exclusion)
         if not keep.any():
-            raise ConfigError(f"fluid.exclusion: {fluid['exclusion']} leaves no room for gas "
+            raise ConfigError(f"fluid.exclusion: {fluid.exclusion} leaves no room for gas "
                               "inside the shell; allowed: a smaller exclusion")
-        gas = _thin(gsites[keep], fluid["gas_density"], gvol, rng)
+        gas = _thin(gsites[keep], fluid.gas_density, gvol, rng)
         core_volume = gvol * float(np.sum(ginside & (gdistance > GAS_CORE_DEPTH)))
-        calibrate = (gas_count is None and fluid["gas_calibration_steps"] > 0
+        calibrate = (gas_count is None and fluid.gas_calibration_steps > 0
                      and core_volume > 0)
         calibration = {}
         if gas_count is not None or calibrate:
             # a new count is placed on a lattice twice as dense (room for up to ~2.3x)
-            fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid["gas_density"])
+            fine = _lattice(box, 2 * LATTICE_OVERFILL * fluid.gas_density)
             fine_distance, _ = cKDTree(vertices, boxsize=box).query(fine)
             allowed = fine[_inside(fine, shell.mesh, shell.centre, box)
-                           & (fine_distance >= fluid["exclusion"])]
+                           & (fine_distance >= fluid.exclusion)]
 
             def place(count):
                 return allowed[np.sort(rng.choice(len(allowed), size=count, replace=False))]
@@ -502,7 +503,7 @@ def build_system(config: Config, gas_count: int | None = None
             passes = []
             t1 = time.perf_counter()
             log.info("gas calibration: %d passes of %d steps around the fixed shell ...",
-                     GAS_CALIBRATION_PASSES, fluid["gas_calibration_steps"])
+                     GAS_CALIBRATION_PASSES, fluid.gas_calibration_steps)
             for _ in range(GAS_CALIBRATION_PASSES):
                 info = _calibrate_gas_count(config, params, vertices, gas, core_volume, box)
                 passes.append(info)
@@ -517,7 +518,7 @@ def build_system(config: Config, gas_count: int | None = None
     positions = np.mod(np.concatenate(parts), box)
     species = np.concatenate(species).astype(np.int32)
     bead_masses = np.asarray(params.mass)[species]
-    start_kT = np.full(len(species), float(sysc["kT"]))
+    start_kT = np.full(len(species), float(sysc.kT))
     if shell is not None:
         start_kT[species == params.index("shell")] *= SHELL_START_TEMPERATURE
     velocities = _maxwell_boltzmann(bead_masses, start_kT, rng)

@@ -8,7 +8,7 @@ count R (a multiple of d) the script times whole chunks after a warm-up chunk (t
 compilation) and prints a table of replica-steps/s, particle-steps/s and the speed-up
 over one replica on one device, with the load average.
 
-System: the coupled quick box (``configs/quick.toml``: level-3 EMB, 4,984 beads, dt =
+System: the coupled quick box (``configs/emb_level3.toml``: level-3 EMB, 4,984 beads, dt =
 1e-4) or, with ``--water N``, N water beads at rho = 3 (dt = 0.01).
 
 Run::
@@ -58,7 +58,7 @@ def _quick():
     from dpdjax.runner import build, Job
     from dpdjax.system import build_system
 
-    config = load_config(ROOT / "configs" / "quick.toml")
+    config = load_config(ROOT / "configs" / "emb_level3.toml")
     system, x, v = build_system(config)
     x = Job(system).relax_fluid(x)
     sim, params = build(system, sample=None)

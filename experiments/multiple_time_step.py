@@ -1,7 +1,7 @@
 """Multiple time stepping against the single step (issue 14): temperatures per species,
 the shell's volume fluctuations, leaks and speed, for several outer steps.
 
-One config (default ``configs/quick.toml``: the level-3 Table S3 EMB in a 12^3 box; its
+One config (default ``configs/emb_level3.toml``: the level-3 Table S3 EMB in a 12^3 box; its
 pressure ramp is dropped, so the run is at rest), one start (built and relaxed once), then
 for every ``dt:n`` setting the same physical time from that start: the single step
 (``1e-4:1``, Table S2) and the impulse scheme of `dpdjax.simulate` with ``n`` inner steps
@@ -208,7 +208,7 @@ def plot(results: list[dict], path: pathlib.Path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=str(ROOT / "configs" / "quick.toml"))
+    parser.add_argument("--config", default=str(ROOT / "configs" / "emb_level3.toml"))
     parser.add_argument("--settings", nargs="+", default=["1e-4:1", "1e-3:10", "2e-3:20",
                                                           "5e-3:50"],
                         help="outer dt : substeps")

@@ -13,7 +13,7 @@ the membrane energy (S9 or S14, plus S33) at the stress-free mesh
 
 Run::
 
-    python experiments/shell_fastest_mode.py [configs/quick.toml configs/emb.toml ...]
+    python experiments/shell_fastest_mode.py [configs/emb_level3.toml configs/emb.toml ...]
 
 Prints a table and writes ``out/shell_fastest_mode.json``.
 """
@@ -29,7 +29,7 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-DEFAULT = ["configs/small_emb.toml", "configs/quick.toml", "configs/emb.toml",
+DEFAULT = ["configs/small_emb.toml", "configs/emb_level3.toml", "configs/emb.toml",
            "configs/gv.toml", "configs/dynamic_emb_soft.toml"]
 
 

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from dpdjax import mesh as meshlib
 from dpdjax.config import ConfigError, parse_config
 from dpdjax.geometry import spanning_tree, unwrap
-from dpdjax.system import build_system
+from dpdjax.system import build_for_checkpoint, build_system
 
 EMB = """
 [system]
@@ -67,7 +67,7 @@ def test_builder_counts_masses_and_placement():
     assert np.all(r[sp == system.species_id("water")] > 4.0)
     fluid = x[counts["shell"]:]
     d = (fluid[:, None] - x[None, :counts["shell"]] + 5.5) % 11.0 - 5.5
-    assert np.linalg.norm(d, axis=-1).min() >= cfg.fluid["exclusion"]
+    assert np.linalg.norm(d, axis=-1).min() >= cfg.fluid.exclusion
     # bulk water density 3 away from the shell (the lattice is thinned to the target):
     # tolerance from the Poisson count in the far region, ~3 sigma
     far = (r > 5.0) & (sp == system.species_id("water"))
@@ -131,6 +131,50 @@ def test_open_mesh_is_refused(tmp_path):
     text = EMB.replace("level = 3", f"mesh_file = '{path}'")
     with pytest.raises(ConfigError, match="open mesh"):
         parse_config(text)
+
+
+def test_mesh_file_is_read_once(tmp_path, monkeypatch):
+    # the validator reads and checks the file; the builder (and a restart's build) use the
+    # mesh the shell record carries
+    path = tmp_path / "ico.off"
+    meshlib.write_off(path, meshlib.icosphere(3.0, 3))
+    reads = []
+    real = meshlib.read_mesh
+    monkeypatch.setattr(meshlib, "read_mesh", lambda p: reads.append(p) or real(p))
+    config = parse_config(EMB.replace("level = 3", "mesh_file = 'ico.off'"), base=tmp_path)
+    system, _, _ = build_system(config)
+    build_for_checkpoint(config, {"gas_count": None})
+    assert len(reads) == 1
+    assert system.shell.n_vertices == 642
+    assert np.allclose(system.shell.mesh.vertices.mean(0), 0.0, atol=1e-12)
+    assert config.shell.mesh_file == str(path.resolve())
+
+
+def test_config_records_and_replace_run():
+    config = parse_config(GV + "\n[[load]]\ntype = 'tweezers'\nforce = 5\n")
+    assert config.shell.edge_length == 0.8 and config.shell.radius is None
+    assert config.run.dt == 1e-4 and config.system.box == (7.0, 7.0, 17.0)
+    (tweezers,) = config.loads
+    assert tweezers.type == "tweezers" and tweezers.axis == (0.0, 0.0, 1.0)
+    assert tweezers.force == 5.0 and tweezers.groups is None
+    assert config.conservative[("shell", "water")] == 100.0
+    assert config.kernel_power[("gas", "shell")] == 0.25
+    # the dict reads of the sections these records replaced still work
+    assert config.run["dt"] == config.run.dt and config.shell.get("nope") is None
+    # replace_run writes its values into the source, so a config parsed from it (here
+    # with another load appended) keeps them
+    short = config.replace_run(dt=5e-5, steps=300)
+    assert parse_config(short.source) == short
+    again = parse_config(short.source + "\n[[load]]\ntype = 'force'\ngroup = 'tips'\n"
+                         "force = [0, 0, 1]\n")
+    assert again.run == short.run and len(again.loads) == 2
+    assert again.loads[0] == tweezers
+    assert short.same_system(config.to_json())
+    assert not short.replace_run(dtype="float32").same_system(config.to_json())
+    with pytest.raises(ConfigError, match="run.steps: 250; allowed: a multiple"):
+        config.replace_run(steps=250)
+    with pytest.raises(ConfigError, match="run.bogus: unknown key"):
+        config.replace_run(bogus=1)
 
 
 @pytest.mark.parametrize("text", [EMB, GV], ids=["emb", "gv"])

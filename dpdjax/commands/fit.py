@@ -16,6 +16,10 @@ The config is TOML (see ``configs/fit_*.toml``)::
     [targets]                 # case-specific: engineering constants, or "truth" values
     [case]                    # case-specific settings (mesh size, strain, steps, ...)
 
+`load_fit_config` validates it into a `FitConfig` with the key machinery of the run
+config (`dpdjax.config.check_section`: the same types, defaults and one-line messages),
+prefixed by the file's path.
+
 Progress is printed per iteration (iteration, loss, |grad|, parameters); the best
 parameters so far are written to ``OUT/best.json`` after every evaluation, so a crash
 or a NaN loss loses nothing.
@@ -23,79 +27,138 @@ or a NaN loss loses nothing.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
-import tomllib
+from collections.abc import Mapping
+from typing import Any
 
-_FIT_KEYS = {"case", "free", "log_space", "max_iterations", "out"}
-_SECTIONS = {"fit", "start", "base", "targets", "case", "bounds"}
+from ..config import (NUMBER, REQUIRED, ConfigError, KeySpec, check_section, check_sections,
+                      check_value, parse_toml, read_text, toml_key)
+
 _CASES = ("sheet", "nonlinear", "gv", "dynamic")
+_SECTIONS = ("fit", "start", "base", "targets", "case", "bounds")
 
 
-class FitConfigError(ValueError):
+class FitConfigError(ConfigError):
     """A fit config that cannot be run (one line, names the field)."""
 
 
-def load_fit_config(path) -> dict:
-    try:
-        raw = tomllib.loads(pathlib.Path(path).read_text())
-    except FileNotFoundError:
-        raise FitConfigError(f"config file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as err:
-        raise FitConfigError(f"{path}: not valid TOML ({err})") from None
-    unknown = set(raw) - _SECTIONS
-    if unknown:
-        raise FitConfigError(f"{path}: unknown section(s) {sorted(unknown)}; allowed: "
-                             f"{sorted(_SECTIONS)}")
-    fit = raw.get("fit")
-    if fit is None:
-        raise FitConfigError(f"{path}: missing section [fit]")
-    unknown = set(fit) - _FIT_KEYS
-    if unknown:
-        raise FitConfigError(f"{path}: unknown key(s) fit.{sorted(unknown)}; allowed: "
-                             f"{sorted(_FIT_KEYS)}")
-    if fit.get("case") not in _CASES:
-        raise FitConfigError(f"{path}: fit.case = {fit.get('case')!r}; allowed: {_CASES}")
-    free = fit.get("free")
-    if not (isinstance(free, list) and free and all(isinstance(n, str) for n in free)):
-        raise FitConfigError(f"{path}: fit.free must be a non-empty list of parameter names")
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class FitSettings:
+    """``[fit]``."""
+
+    case: str = toml_key(str, REQUIRED, _CASES, "the simulated experiment")
+    free: tuple[str, ...] = toml_key("list", REQUIRED, "nonempty",
+                                     "the MembraneParams fields to fit")
+    log_space: bool = toml_key(bool, True, None, "fit log(p): keeps moduli positive")
+    max_iterations: int = toml_key(int, 100, "positive_int", "optimizer iterations")
+    out: str = toml_key(str, "out/fit", None, "folder of result.json, best.json, fit.png")
+
+
+@dataclasses.dataclass(frozen=True)
+class FitConfig:
+    """A validated fit config.
+
+    Attributes:
+      fit: the ``[fit]`` settings.
+      start: start value of every free parameter (``[start]``).
+      base: fixed `dpdjax.membrane.MembraneParams` values (``[base]``).
+      bounds: ``{name: (low, high)}`` of free parameters (``[bounds]``).
+      targets: case-specific target numbers (``[targets]``).
+      case: case-specific settings (``[case]``), checked against the case's class when
+        it is built (`build_case`).
+    """
+
+    fit: FitSettings
+    start: Mapping[str, float]
+    base: Mapping[str, float]
+    bounds: Mapping[str, tuple[float, float]]
+    targets: Mapping[str, float]
+    case: Mapping[str, Any]
+
+
+def fit_config(raw: Mapping) -> FitConfig:
+    """Validate the tables of a fit config (parsed TOML) with the run config's key
+    machinery (`dpdjax.config.check_section`); `ConfigError` naming the field."""
     from ..membrane import MembraneParams
-    for section in ("start", "base"):
-        for name, value in raw.get(section, {}).items():
-            if name not in MembraneParams._fields:
-                raise FitConfigError(f"{path}: {section}.{name} is not a membrane parameter; "
-                                     f"allowed: {list(MembraneParams._fields)}")
-            if not isinstance(value, (int, float)):
-                raise FitConfigError(f"{path}: {section}.{name} must be a number, got {value!r}")
-    for name, pair in raw.get("bounds", {}).items():
-        if name not in free:
-            raise FitConfigError(f"{path}: bounds.{name} is not a free parameter; free: {free}")
-        if not (isinstance(pair, list) and len(pair) == 2
-                and all(isinstance(v, (int, float)) for v in pair) and pair[0] < pair[1]):
-            raise FitConfigError(f"{path}: bounds.{name} must be [low, high] with low < high, "
-                                 f"got {pair!r}")
-        if fit.get("log_space", True) and pair[1] <= 0:
-            raise FitConfigError(f"{path}: bounds.{name} = {pair}: a log-space parameter "
-                                 "needs high > 0")
-    missing = [n for n in free if n not in raw.get("start", {})]
+
+    check_sections(raw, _SECTIONS)
+    settings = FitSettings(**check_section("fit", FitSettings, raw.get("fit", {})))
+    names = MembraneParams._fields
+    for name in settings.free:
+        if name not in names:
+            raise ConfigError(f"fit.free: {name!r} is not a membrane parameter; allowed: "
+                              f"{', '.join(sorted(names))}")
+    numbers = {name: KeySpec(NUMBER, None) for name in names}
+
+    def given_numbers(section):       # the membrane parameters the table names
+        given = raw.get(section, {})
+        values = check_section(section, numbers, given, unknown="not a membrane parameter")
+        return {k: values[k] for k in given}
+
+    start, base = given_numbers("start"), given_numbers("base")
+    given = raw.get("bounds", {})
+    if not isinstance(given, dict):
+        raise ConfigError("bounds: must be a table [bounds]")
+    bounds = {}
+    for name, pair in given.items():
+        if name not in settings.free:
+            raise ConfigError(f"bounds.{name}: not a free parameter; allowed: "
+                              f"{', '.join(settings.free)}")
+        if not (isinstance(pair, list) and len(pair) == 2 and all(
+                isinstance(v, NUMBER) and not isinstance(v, bool) for v in pair)
+                and pair[0] < pair[1]):
+            raise ConfigError(f"bounds.{name}: {pair!r}; allowed: [low, high] with low < high")
+        if settings.log_space and pair[1] <= 0:
+            raise ConfigError(f"bounds.{name}: {pair}; allowed: high > 0 (a log-space "
+                              "parameter)")
+        bounds[name] = (float(pair[0]), float(pair[1]))
+    missing = [n for n in settings.free if n not in start]
     if missing:
-        raise FitConfigError(f"{path}: start values missing for free parameter(s) {missing}")
-    for name in free:
-        if name not in MembraneParams._fields:
-            raise FitConfigError(f"{path}: fit.free names unknown parameter {name!r}")
-    return raw
+        raise ConfigError(f"start: start values missing for free parameter(s) "
+                          f"{', '.join(missing)}; allowed: a number for each name in fit.free")
+    targets = raw.get("targets", {})
+    if not isinstance(targets, dict):
+        raise ConfigError("targets: must be a table [targets]")
+    targets = {k: check_value("targets", k, KeySpec(NUMBER), v) for k, v in targets.items()}
+    case = raw.get("case", {})
+    if not isinstance(case, dict):
+        raise ConfigError("case: must be a table [case]")
+    return FitConfig(settings, start, base, bounds, targets, dict(case))
 
 
-def build_case(raw: dict, base_dir=None):
-    """The case object and a ``response(values) -> dict`` for plotting fitted vs target
-    (``base_dir``: where relative paths of the fit config resolve from)."""
+def load_fit_config(path) -> FitConfig:
+    """Read and validate a fit config file (`FitConfigError`, prefixed by the path)."""
+    try:
+        text = read_text(path)
+    except ConfigError as err:
+        raise FitConfigError(str(err)) from None
+    try:
+        return fit_config(parse_toml(text))
+    except ConfigError as err:
+        raise FitConfigError(f"{path}: {err}") from None
+
+
+def build_case(config: FitConfig | Mapping, base_dir=None):
+    """The case object and a ``response(values) -> dict`` for plotting fitted vs target.
+
+    Args:
+      config: a `FitConfig`, or the parsed TOML of one (validated here).
+      base_dir: where relative paths of the fit config resolve from.
+    """
     from .. import elastic, fit_cases, units
     from ..membrane import MembraneParams
 
-    kind = raw["fit"]["case"]
-    base = MembraneParams(**{k: float(v) for k, v in raw.get("base", {}).items()})
-    targets = {k: float(v) for k, v in raw.get("targets", {}).items()}
-    options = raw.get("case", {})
+    if not isinstance(config, FitConfig):
+        try:
+            config = fit_config(config)
+        except ConfigError as err:
+            raise FitConfigError(str(err)) from None
+    kind = config.fit.case
+    base = MembraneParams(**config.base)
+    targets = dict(config.targets)
+    options = dict(config.case)
     if kind == "sheet":
         needed = {"E_t", "E_l", "nu_lt", "G"}
         if not set(targets) <= needed or not targets:
@@ -120,7 +183,7 @@ def build_case(raw: dict, base_dir=None):
         defaults = {k: table[k].model for k in ("area_modulus", "shear_modulus",
                                                "longitudinal_shear", "anisotropic_stiffness",
                                                "bending")}
-        base = MembraneParams(**{**defaults, **raw.get("base", {})})
+        base = MembraneParams(**{**defaults, **config.base})
         el = units.GV_UNITS.to_model(
             units.GVInputs().young_l_3d * units.GVInputs().thickness * units.GV_UNITS.f_scale,
             "N/m")
@@ -129,7 +192,6 @@ def build_case(raw: dict, base_dir=None):
         return case, case.measure
     # the coupled run: [case] system names its config (relative to the fit config);
     # [base] overrides the shell's membrane parameters, [targets] are the truth
-    options = dict(options)
     system = options.pop("system", None)
     if system is None:
         raise FitConfigError("case.system: missing; allowed: the path of a coupled run "
@@ -138,14 +200,15 @@ def build_case(raw: dict, base_dir=None):
     path = pathlib.Path(system)
     if not path.is_absolute() and base_dir is not None:
         path = pathlib.Path(base_dir) / path
-    fixed = {"config": path}
-    if raw.get("base"):
-        from ..config import load_config
+    from ..config import load_config
 
-        shell = load_config(path).shell
+    system_config = load_config(path)       # read (and its mesh file) once, here
+    fixed = {"config": system_config}
+    if config.base:
+        shell = system_config.shell
         fixed["base"] = MembraneParams(
-            area_modulus=shell["area_modulus"], shear_modulus=shell["shear_modulus"],
-            bending=shell["bending"])._replace(**{k: float(v) for k, v in raw["base"].items()})
+            area_modulus=shell.area_modulus, shear_modulus=shell.shear_modulus,
+            bending=shell.bending)._replace(**config.base)
     case = _construct(fit_cases.DynamicShellCase, options, **fixed)
     case.set_target(targets)
     return case, lambda values: {"volume": case.measure(values)["volume"]}
@@ -171,41 +234,40 @@ def run_fit(config_path, out=None, quiet=False, force=False) -> dict:
     jax.config.update("jax_enable_x64", True)
     from .. import fit
 
-    raw = load_fit_config(config_path)
-    settings = raw["fit"]
-    out_dir = pathlib.Path(out or settings.get("out", "out/fit"))
+    config = load_fit_config(config_path)
+    settings = config.fit
+    out_dir = pathlib.Path(out or settings.out)
     existing = [p for p in (out_dir / n for n in ("result.json", "best.json", "fit.png"))
                 if p.exists()]
     if existing and not force:
         raise FitConfigError(f"output: {existing[0]} exists; allowed: a new --out, or "
                              "--force to overwrite")
     out_dir.mkdir(parents=True, exist_ok=True)
-    case, response = build_case(raw, pathlib.Path(config_path).parent)
-    free = settings["free"]
-    start = {n: float(raw["start"][n]) for n in free}
-    bounds = {n: tuple(float(v) for v in pair) for n, pair in raw.get("bounds", {}).items()}
-    result = fit.minimize(case.value_and_grad, start, bounds=bounds,
-                          log_space=free if settings.get("log_space", True) else (),
-                          max_iterations=int(settings.get("max_iterations", 100)),
+    case, response = build_case(config, pathlib.Path(config_path).parent)
+    free = list(settings.free)
+    start = {n: config.start[n] for n in free}
+    result = fit.minimize(case.value_and_grad, start, bounds=dict(config.bounds),
+                          log_space=free if settings.log_space else (),
+                          max_iterations=settings.max_iterations,
                           progress=None if quiet else print,
                           checkpoint_path=out_dir / "best.json")
-    summary = {"config": str(config_path), "case": settings["case"], "start": start,
+    summary = {"config": str(config_path), "case": settings.case, "start": start,
                "fitted": result.params, "loss": result.loss,
                "iterations": result.iterations, "evaluations": result.evaluations,
                "converged": result.converged, "message": result.message,
                "wall_time_s": result.wall_time,
-               "targets": raw.get("targets", {})}
-    if settings["case"] == "dynamic":
+               "targets": dict(config.targets)}
+    if settings.case == "dynamic":
         summary["target_measurement"] = case.target_measurement
         summary["measured_at_fit"] = case.measure(result.params)
-    if settings["case"] in ("sheet", "gv"):
+    if settings.case in ("sheet", "gv"):
         summary["measured_at_fit"] = response(result.params)
         summary["targets"] = case.targets
-        summary["continuum_moduli_of_targets"] = _continuum(raw, case)
+        summary["continuum_moduli_of_targets"] = _continuum(config, case)
     from ..io.jsonable import jsonable
     (out_dir / "result.json").write_text(json.dumps(
         jsonable({**summary, "history": result.history}), indent=2))
-    _plot(out_dir, settings["case"], result, case, response, start)
+    _plot(out_dir, settings.case, result, case, response, start)
     if not quiet:
         print(f"{'converged' if result.converged else 'NOT converged'}: {result.message}")
         print(f"fitted {json.dumps(result.params)}  loss {result.loss:.3e}  "
@@ -213,14 +275,14 @@ def run_fit(config_path, out=None, quiet=False, force=False) -> dict:
     return summary
 
 
-def _continuum(raw, case):
+def _continuum(config: FitConfig, case):
     """What S24-S27 give for the targets: the fit's distance from it is the cost of the
     discretisation (and of the finite strain of the measurement)."""
     from .. import fit_cases
-    t = raw.get("targets", {})
+    t = config.targets
     if {"E_t", "E_l", "nu_lt", "G"} <= set(t):
-        return fit_cases.sheet_moduli_for(t)
-    if raw["fit"]["case"] == "gv":
+        return fit_cases.sheet_moduli_for(dict(t))
+    if config.fit.case == "gv":
         from .. import elastic
         b = case.base
         et = float(elastic.orthotropic_constants(b.area_modulus, b.shear_modulus,

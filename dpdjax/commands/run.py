@@ -97,58 +97,12 @@ def _progress_printer(quiet: bool):
 
 
 def plot_observables(h5_path, png_path) -> pathlib.Path:
-    """PNG of the shell volume and the pressures vs time."""
-    import h5py
-    import matplotlib
+    """PNG of the shell volume and the pressures vs time; for an EMB under a pressure
+    protocol the volume is drawn against S71 from the measured pressure difference
+    (`dpdjax.plotting`)."""
+    from dpdjax import plotting
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with h5py.File(h5_path, "r") as f:
-        obs = {k: f["observables"][k][()] for k in f["observables"]}
-    if "time" not in obs or not len(obs["time"]):   # e.g. a blow-up before the first sample
-        fig, ax = plt.subplots(figsize=(7, 2))
-        ax.axis("off")
-        ax.text(0.5, 0.5, f"no samples in {pathlib.Path(h5_path).name}", ha="center",
-                va="center")
-        fig.savefig(png_path, dpi=120)
-        plt.close(fig)
-        return pathlib.Path(png_path)
-    t = obs["time"]
-    has_shell = "volume" in obs
-    fig, axes = plt.subplots(2 if has_shell else 1, 1, figsize=(7, 6 if has_shell else 3.5),
-                             sharex=True, squeeze=False)
-    axes = axes[:, 0]
-    if has_shell:
-        axes[0].plot(t, obs["volume"], color="C0")
-        axes[0].set_ylabel(r"shell volume ($r_c^3$)")
-    ax = axes[-1]
-    for key, label, style in (("pressure_water", "water (virial)", "-"),
-                              ("pressure_outside", "on shell from outside", "-"),
-                              ("pressure_inside", "on shell from inside", "-"),
-                              ("pressure_eos", "equation of state", "--")):
-        if key in obs:
-            ax.plot(t, obs[key], style, label=label, lw=1)
-    ax.set_ylabel(r"pressure ($k_BT/r_c^3$)")
-    ax.set_xlabel(r"time ($\tau$)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=120)
-    plt.close(fig)
-    return pathlib.Path(png_path)
-
-
-def _same_system(saved_json: str, config) -> bool:
-    """Whether a checkpoint's config (its resolved JSON) describes ``config``'s system.
-
-    Compared on the resolved JSON, not by re-parsing the saved TOML, so relative paths
-    need not resolve from the current folder; the dtype must match too (a restart in
-    another precision would not continue the same trajectory)."""
-    import json
-
-    ja, jb = json.loads(saved_json), json.loads(config.to_json())
-    keys = ("system", "shell", "fluid", "dpd", "load")
-    return all(ja[k] == jb[k] for k in keys) and ja["run"]["dtype"] == jb["run"]["dtype"]
+    return plotting.plot_observables(h5_path, png_path)
 
 
 def _log_stages(quiet: bool):
@@ -178,14 +132,13 @@ def run_command(args) -> int:
     from dpdjax.config import load_config
     from dpdjax.io.hdf5 import check_writable
 
-
     config = load_config(args.config)
     if args.steps is not None:      # validated like run.steps (positive, whole chunks)
         try:
             config.replace_run(steps=args.steps)
         except ValueError as err:
             raise ValueError(f"--steps: {err}") from None
-    out = pathlib.Path(args.out or config.output["path"])
+    out = pathlib.Path(args.out or config.output.path)
     replicas = args.replicas
     if replicas is not None and replicas < 1:
         raise ValueError(f"--replicas: {replicas}; allowed: >= 1")
@@ -200,7 +153,7 @@ def run_command(args) -> int:
         from dpdjax.io import read_checkpoint
 
         checkpoint_data = read_checkpoint(args.restart)
-        if not _same_system(checkpoint_data["config_json"], config):
+        if not config.same_system(checkpoint_data["config_json"]):
             raise ValueError(f"restart: {args.restart} was written for a different system; "
                              "allowed: the config it was written with (only [run] and "
                              "[output] may change, run.dtype excepted)")
@@ -220,7 +173,7 @@ def run_command(args) -> int:
                                      args.config)
     import jax
 
-    if config.run["dtype"] == "float64":
+    if config.run.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     from dpdjax import io
     from dpdjax.runner import Job
@@ -246,10 +199,10 @@ def run_command(args) -> int:
     if args.steps is not None:
         n_steps = args.steps
     else:
-        n_steps = config.run["steps"] - start_step
+        n_steps = config.run.steps - start_step
         if n_steps <= 0:
             print(f"nothing to do: {args.restart} is at step {start_step}, run.steps = "
-                  f"{config.run['steps']} (pass --steps N for N more steps)")
+                  f"{config.run.steps} (pass --steps N for N more steps)")
             return 0
     each = ensemble or [paths]
     previous = signal.signal(signal.SIGINT, on_sigint)
@@ -274,7 +227,7 @@ def run_command(args) -> int:
         signal.signal(signal.SIGINT, previous)
     for p in each:
         io.write_xdmf(p["h5"], p["xdmf"])
-        if config.output["plot"]:
+        if config.output.plot:
             plot_observables(p["h5"], p["png"])
     if result.reason == "blowup":
         kept = [str(p["checkpoint"]) for p in each if p["checkpoint"].exists()]
@@ -284,7 +237,7 @@ def run_command(args) -> int:
     rate = result.steps_per_second
     runs = replicas or 1
     wrote = (f"{paths['h5']}, {paths['xdmf']}, {paths['checkpoint']}"
-             + (f", {paths['png']}" if config.output["plot"] else ""))
+             + (f", {paths['png']}" if config.output.plot else ""))
     if replicas:
         wrote = f"{replicas} replicas: {wrote} ... ({each[-1]['h5'].name})"
     print(f"{result.reason}: step {int(run.replica(result.state, 0).step)}, {rate:.1f} "

@@ -26,11 +26,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dpdjax.dpd.defaults import WATER_CONSERVATIVE, WATER_DISSIPATIVE, WATER_KERNEL_POWER
+
 __all__ = [
-    "DEFAULT_CONSERVATIVE",
     "DEFAULT_CUTOFF",
-    "DEFAULT_DISSIPATIVE",
-    "DEFAULT_KERNEL_POWER",
     "DEFAULT_KT",
     "DEFAULT_SPECIES",
     "DPDParameters",
@@ -41,21 +40,12 @@ __all__ = [
     "validate_box",
 ]
 
-# Groot & Warren (J. Chem. Phys. 107, 4423, 1997): a = 75 k_BT / rho matches the
-# compressibility of water at the usual bead density rho = 3, i.e. a = 25.
-DEFAULT_CONSERVATIVE = 25.0
-# Groot & Warren's friction: with gamma = 4.5 the temperature is controlled well for
-# time steps up to ~0.04 and the fluid relaxes quickly. The paper's Table 1 (main text,
-# not available here) tunes gamma per phase; these defaults are placeholders to configure.
-DEFAULT_DISSIPATIVE = 4.5
+# The Groot-Warren pair defaults (a = 25, gamma = 4.5, k = 1) are WATER_* of
+# `dpdjax.dpd.defaults`, with the per-species-pair ones of a coupled run.
 # The energy unit is k_BT_0 (Table S1).
 DEFAULT_KT = 1.0
 # The length unit is r_c (Table S1).
 DEFAULT_CUTOFF = 1.0
-# k = 1 gives the standard Groot-Warren kernels w_D = (1 - r)^2, w_R = 1 - r, for which
-# the reference pressure 23.64 (a = 25, rho = 3) and alpha = 0.101 were measured. The RBC
-# community (and the SI's ref. 15) often uses k = 1/4 for a more viscous fluid.
-DEFAULT_KERNEL_POWER = 1.0
 # The three phases of the contrast-agent models; all beads have the unit mass (Table S1:
 # the mass scale is the water mass per bead at rho = 3).
 DEFAULT_SPECIES = ("water", "gas", "shell")
@@ -84,7 +74,7 @@ class DPDParameters:
     kT: jax.Array
     species: tuple[str, ...] = ("water",)
     cutoff: float = DEFAULT_CUTOFF
-    kernel_power: float | tuple[tuple[float, ...], ...] = DEFAULT_KERNEL_POWER
+    kernel_power: float | tuple[tuple[float, ...], ...] = WATER_KERNEL_POWER
 
     def pair_kernel_powers(self) -> np.ndarray:
         """``[S, S]`` numpy table of the kernel power of every species pair."""
@@ -174,11 +164,11 @@ def _table(name: str, value: TableLike, species: tuple[str, ...]) -> np.ndarray:
 
 def make_parameters(
     masses: Mapping[str, float],
-    conservative: TableLike = DEFAULT_CONSERVATIVE,
-    dissipative: TableLike = DEFAULT_DISSIPATIVE,
+    conservative: TableLike = WATER_CONSERVATIVE,
+    dissipative: TableLike = WATER_DISSIPATIVE,
     kT: float = DEFAULT_KT,
     cutoff: float = DEFAULT_CUTOFF,
-    kernel_power: float = DEFAULT_KERNEL_POWER,
+    kernel_power: float = WATER_KERNEL_POWER,
 ) -> DPDParameters:
     """Validated `DPDParameters` from named species.
 
@@ -238,10 +228,10 @@ def make_parameters(
 
 
 def water_parameters(
-    a: float = DEFAULT_CONSERVATIVE,
-    gamma: float = DEFAULT_DISSIPATIVE,
+    a: float = WATER_CONSERVATIVE,
+    gamma: float = WATER_DISSIPATIVE,
     kT: float = DEFAULT_KT,
-    kernel_power: float = DEFAULT_KERNEL_POWER,
+    kernel_power: float = WATER_KERNEL_POWER,
     mass: float = 1.0,
 ) -> DPDParameters:
     """One-species DPD water (Groot-Warren defaults), the fluid of the validation runs."""

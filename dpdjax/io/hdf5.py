@@ -255,7 +255,7 @@ class TrajectoryWriter:
         f.attrs["species_names"] = np.array(system.params.species, dtype="S")
         f.attrs["n_beads"] = system.n_beads
         f.attrs["n_vertices"] = system.n_vertices
-        f.attrs["shell"] = cfg.system["shell"]
+        f.attrs["shell"] = cfg.system.shell
         # what the builder's gas-count calibration measured (dpdjax.system), as JSON
         f.attrs["gas_calibration"] = json.dumps(system.gas_calibration)
         _sign_text(f.attrs, _TRAJECTORY_TEXT)
@@ -284,17 +284,12 @@ class TrajectoryWriter:
             _appendable(leaks, name, (), np.int64)
 
     def _resume(self, path: pathlib.Path, run, step: int):
-        import json
-
         self.path = path
         summarize(path)         # refuses a damaged or foreign file (checksums) in one line
         self.file = h5py.File(path, "r+")
         f = self.file
-        saved = json.loads(f.attrs.get("config_json", "{}"))
-        now = json.loads(run.config.to_json())
-        keys = ("system", "shell", "fluid", "dpd", "load")
-        if f.attrs.get("format") != FORMAT or any(saved.get(k) != now[k] for k in keys) or (
-                saved.get("run", {}).get("dtype") != now["run"]["dtype"]):
+        saved = f.attrs.get("config_json", "{}")
+        if f.attrs.get("format") != FORMAT or not run.config.same_system(saved):
             self.close()
             raise OutputError(f"output: {path} holds another system; allowed: the file the "
                               "checkpoint's run wrote, a new --out, or --force to overwrite")
