@@ -36,8 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from dpdjax import mesh as meshlib
-from dpdjax.config import DEFAULT_CONSERVATIVE, DEFAULT_DISSIPATIVE, DEFAULT_KERNEL_POWER
 from dpdjax.dpd import make_parameters
+from dpdjax.dpd.defaults import DEFAULT_CONSERVATIVE, DEFAULT_DISSIPATIVE, DEFAULT_KERNEL_POWER
 from dpdjax.driver import Driver
 from dpdjax.observables import block_average
 from dpdjax.simulate import Params, Simulator

@@ -187,7 +187,7 @@ class SheetCase(_EquilibriumCase):
         lx, ly = size
         # Stretching: dead tractions on opposite sides; z fixed (in-plane problem);
         # translations pinned (tensile dead loads stiffen rotations, qs.make_problem).
-        stretch = qs.make_problem(mesh, base, model=model, axis=axis, fixed={"all": "z"},
+        stretch = qs.make_problem(mesh, model=model, axis=axis, fixed={"all": "z"},
                                   pin_rigid="translations")
 
         def spans(free, load, problem):
@@ -224,7 +224,7 @@ class SheetCase(_EquilibriumCase):
         boundary[mesh.boundary_vertices] = True
         clamp = qs.dof_mask(mesh, {"all": "z"})
         clamp[boundary, :2] = True
-        shear = qs.make_problem(mesh, base, model=model, axis=axis, fixed=clamp)
+        shear = qs.make_problem(mesh, model=model, axis=axis, fixed=clamp)
         disp = np.zeros_like(X)
         disp[:, 0] = strain * (X[:, 1] - 0.5 * ly)
         load_s = qs.make_load(shear, displacements=disp)
@@ -261,7 +261,7 @@ class NonlinearSheetCase(_EquilibriumCase):
         boundary[mesh.boundary_vertices] = True
         clamp = qs.dof_mask(mesh, {"all": "z"})
         clamp[boundary, :2] = True
-        problem = qs.make_problem(mesh, base, model=MembraneModel("lim", bending=False),
+        problem = qs.make_problem(mesh, model=MembraneModel("lim", bending=False),
                                   fixed=clamp)
         right = jnp.asarray(mesh.groups["right"])
         ly = size[1]
@@ -318,7 +318,7 @@ class GasVesicleCase(_EquilibriumCase):
         middle = jnp.asarray(np.flatnonzero(cylinder & (np.abs(X[:, 2]) < hcyl / 4)))
         z0 = jnp.asarray(X[:, 2])[middle]
 
-        free = qs.make_problem(mesh, base, model=model)
+        free = qs.make_problem(mesh, model=model)
         force = strain * self.targets.get("E_l", 1.0) * 2 * np.pi * r0
         load_stretch = qs.make_load(free, forces=qs.axial_cap_forces(mesh, force))
 
@@ -327,7 +327,7 @@ class GasVesicleCase(_EquilibriumCase):
             slope = jnp.sum((z0 - z0.mean()) * (z - z.mean())) / jnp.sum((z0 - z0.mean())**2)
             return {"E_l": force / (2 * np.pi * r0) / (slope - 1.0)}
 
-        held = qs.make_problem(mesh, base, model=model,
+        held = qs.make_problem(mesh, model=model,
                                fixed={"cap_top": "xyz", "cap_bottom": "xyz"})
         top, bottom = mesh.groups["cap_top"], mesh.groups["cap_bottom"]
         theta = strain * hcyl / r0
@@ -395,8 +395,8 @@ class DynamicShellCase:
 
         cfg = config if isinstance(config, configlib.Config) else configlib.load_config(
             config)
-        if cfg.system["shell"] == "none" or not any(
-                load["type"] == "pressure" for load in cfg.loads):
+        if cfg.system.shell == "none" or not any(
+                load.type == "pressure" for load in cfg.loads):
             raise ValueError("case.system: needs a shell and a pressure load; allowed: a "
                              "coupled config with [[load]] type = \"pressure\"")
         self.config = cfg
@@ -404,9 +404,9 @@ class DynamicShellCase:
         if len(set(self.seeds) & set(self.target_seeds)):
             raise ValueError("case.target_seeds: shares seeds with case.seeds; allowed: "
                              "disjoint seeds (the target is an independent measurement)")
-        self.dt = float(cfg.run["dt"])
-        self.n_steps = int(cfg.run["steps"])
-        chunk = int(cfg.run["chunk_steps"])
+        self.dt = float(cfg.run.dt)
+        self.n_steps = int(cfg.run.steps)
+        chunk = int(cfg.run.chunk_steps)
         if self.n_steps % chunk or chunk % sample_every:
             raise ValueError(f"run.steps: {self.n_steps}, run.chunk_steps: {chunk}; "
                              "allowed: steps a multiple of chunk_steps, itself a multiple "
@@ -416,9 +416,9 @@ class DynamicShellCase:
         if self.window.sum() < 2:
             raise ValueError(f"case.average_from: {average_from}; allowed: below the run's "
                              f"length {self.n_steps * self.dt:g} tau by two samples")
-        self.kT = float(cfg.system["kT"])
+        self.kT = float(cfg.system.kT)
         system, x, v = build_system(cfg)
-        if cfg.run["equilibrate_steps"] > 0:
+        if cfg.run.equilibrate_steps > 0:
             x = Job(system).relax_fluid(x)
         self.system = system
         self.x = jnp.asarray(x, system.dtype)

@@ -7,19 +7,21 @@ Fluid observables (SI S4):
   ``P = (sum_k m_k v_k v_k + sum_pairs r_ij F_ij) / V``, split into its kinetic,
   conservative, dissipative and random parts; the scalar pressure is ``tr(P) / 3``.
 * `total_momentum`, `mean_squared_displacement`.
-* `block_average`: mean and standard error of a correlated time series (host side).
+* `block_average`: mean and standard error of a correlated time series (host side);
+  `block_mean` the same from a fixed number of blocks.
+* `fit_line_errors`: a straight line through points with errors in both coordinates.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax.dpd.forces import pair_terms
-from dpdjax.dpd.species import DPDParameters
+from dpdjax.dpd.forces import PairTerms
 
 __all__ = [
     "kinetic_temperature",
@@ -30,6 +32,8 @@ __all__ = [
     "total_momentum",
     "mean_squared_displacement",
     "block_average",
+    "block_mean",
+    "fit_line_errors",
 ]
 
 
@@ -65,37 +69,25 @@ class PressureTensor(NamedTuple):
         return self.kinetic + self.conservative + self.dissipative + self.random
 
 
-def pressure_tensor(
-    positions: jax.Array,
-    velocities: jax.Array,
-    masses: jax.Array,
-    species: jax.Array | None,
-    pairs: jax.Array,
-    params: DPDParameters,
-    box: jax.Array,
-    seed: jax.Array,
-    step: jax.Array,
-    dt: jax.Array,
-    noise: str = "gaussian",
-) -> PressureTensor:
+def pressure_tensor(terms: PairTerms, velocities: jax.Array, masses: jax.Array,
+                    box: jax.Array) -> PressureTensor:
     """Virial pressure tensor of a periodic DPD fluid, split by force.
 
     ``P = (sum_k m_k v_k v_k + sum_{i<j} r_ij F_ij) / V`` with the minimum-image ``r_ij``
-    and the force ``F_ij`` on i. The random and dissipative parts are evaluated with the
-    same noise (``seed``, ``step``) and velocities as the step's force; at equilibrium
-    they average to nearly zero (exactly zero as ``dt -> 0``).
+    and the force ``F_ij`` on i. Evaluated with the `PairTerms` of the step's force (its
+    noise and velocities), the random and dissipative parts average to nearly zero at
+    equilibrium (exactly zero as ``dt -> 0``).
 
     Args:
-      positions, velocities: ``[N, 3]``.
+      terms: `dpdjax.dpd.forces.pair_terms` of the state.
+      velocities: ``[N, 3]``.
       masses: ``[N]``.
-      species, pairs, params, box, seed, step, dt, noise: as in `dpdjax.dpd.forces.pair_terms`.
+      box: ``[3]`` periodic box sides.
 
     Returns:
       `PressureTensor`.
     """
-    terms = pair_terms(positions, velocities, species, pairs, params, box, seed, step, dt,
-                       noise)
-    volume = jnp.prod(jnp.asarray(box, positions.dtype))
+    volume = jnp.prod(jnp.asarray(box, velocities.dtype))
 
     def virial(magnitude):
         forces = terms.force_vectors(magnitude)
@@ -150,3 +142,43 @@ def block_average(series, min_blocks: int = 8) -> tuple[float, float]:
         errors.append(blocks.std(ddof=1) / np.sqrt(n_blocks))
         n_blocks //= 2
     return mean, float(max(errors)) if errors else float("nan")
+
+
+def block_mean(series, n_blocks: int) -> tuple[float, float]:
+    """Mean and its standard error from ``n_blocks`` contiguous block means (host side).
+
+    For windows whose blocks are known to span several correlation times (the caller
+    picks ``n_blocks``); `block_average` finds the block length itself.
+    """
+    x = np.asarray(series, float)
+    means = np.array([b.mean() for b in np.array_split(x, n_blocks)])
+    return float(x.mean()), float(means.std(ddof=1) / math.sqrt(n_blocks))
+
+
+def fit_line_errors(x, y, sx, sy, iterations: int = 20) -> dict:
+    """Straight line y = a x + b through points with errors in both (effective variance).
+
+    Weights ``1 / (sy^2 + a^2 sx^2)``, iterated on the slope; the standard errors are the
+    weighted least-squares ones, scaled up by sqrt(chi2 / dof) where that exceeds 1.
+
+    Returns:
+      dict of ``slope``, ``intercept``, their ``_stderr`` and ``chi2_per_dof``.
+    """
+    x, y, sx, sy = (np.asarray(v, float) for v in (x, y, sx, sy))
+    a = np.polyfit(x, y, 1)[0]
+    for _ in range(iterations):
+        w = 1.0 / (sy**2 + a**2 * sx**2)
+        design = np.stack([x, np.ones_like(x)], 1)
+        cov = np.linalg.inv(design.T @ (w[:, None] * design))
+        a_new, b = cov @ design.T @ (w * y)
+        if abs(a_new - a) <= 1e-12 * abs(a):
+            a = a_new
+            break
+        a = a_new
+    chi2 = float(np.sum(w * (y - a * x - b) ** 2))
+    dof = max(1, len(x) - 2)
+    scale = max(1.0, math.sqrt(chi2 / dof))
+    return {"slope": float(a), "intercept": float(b),
+            "slope_stderr": float(math.sqrt(cov[0, 0]) * scale),
+            "intercept_stderr": float(math.sqrt(cov[1, 1]) * scale),
+            "chi2_per_dof": chi2 / dof}

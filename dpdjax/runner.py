@@ -29,23 +29,26 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import pathlib
 import time
 from collections.abc import Callable
 
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax import protocols
+from dpdjax import io, protocols
 from dpdjax import shell_observables as so
+from dpdjax.config import Config, parse_config
 from dpdjax.driver import BlowUp, ChunkBlowUp, Driver, broadcast, replica
 from dpdjax.simulate import Params, Shell, Simulator, State, cast_params
 from dpdjax.step_bounds import StepBounds, check_step, step_bounds
-from dpdjax.system import System, engine_options, relax_around_fixed_shell
+from dpdjax.system import System, build_system, engine_options, relax_around_fixed_shell
 
 # build and stepping stages with their times (printed by `dpdjax run`)
 log = logging.getLogger("dpdjax")
 
-__all__ = ["BlowUp", "Job", "RunResult", "MAX_STEP_DISPLACEMENT", "build"]
+__all__ = ["BlowUp", "Job", "RunResult", "MAX_STEP_DISPLACEMENT", "build", "StageRecord",
+           "run_stages", "with_load", "off_interval"]
 
 # A bead that moves more than r_c in one step has jumped over its neighbours' whole
 # interaction range: the run is no longer resolving the dynamics (issue 5).
@@ -425,3 +428,104 @@ class Job:
         if checkpoint is not None and step % run.checkpoint_every:
             checkpoint(state)
         return RunResult(state, reason, message, rate)
+
+
+# ----------------------------------------------------------------- stages
+# A step count that no run reaches: `off_interval` of an output a run does not want.
+_NEVER = 10**9
+
+
+def off_interval(chunk_steps: int) -> int:
+    """A multiple of ``chunk_steps`` that no run reaches: the ``run.*_every`` of an output
+    (leaks, checkpoints, frames) that is off."""
+    return chunk_steps * (_NEVER // chunk_steps)
+
+
+def with_load(config: Config, load_toml: str) -> Config:
+    """``config`` with ``[[load]]`` tables (TOML text) appended, parsed anew from its
+    `Config.source` (which keeps values set by `Config.replace_run`; relative mesh
+    paths resolved)."""
+    return parse_config(config.replace_run().source + load_toml)
+
+
+@dataclasses.dataclass
+class StageRecord:
+    """One stage of `run_stages`: its observables and frames (`dpdjax.io.MemoryWriter`).
+
+    Attributes:
+      label: the stage's name.
+      start: absolute step at the start of the stage; steps: its length.
+      window: absolute steps ``(first, last]`` of its averaging window.
+      series: `dpdjax.io.MemoryWriter.series` of the stage.
+      frames: ``(step, frame_fn(job, state))`` per chunk (empty without ``frame_fn``).
+      leaks: `Job.leak_count` at the end (without the ``leaked`` indices).
+      wall_s: wall time of the stage; steps_per_second: after the compilation.
+    """
+
+    label: str
+    start: int
+    steps: int
+    window: tuple[int, int]
+    series: dict
+    frames: list
+    leaks: dict
+    wall_s: float
+    steps_per_second: float
+
+
+def run_stages(base: Config, stages, work, frame_fn=None, log=print
+               ) -> tuple[System, list[StageRecord]]:
+    """Run ``stages`` back to back on one system, chained through checkpoints.
+
+    Each stage is its own config (``base`` with the stage's ``[[load]]`` tables,
+    `with_load`), compiled anew; the state passes from one to the next by the restart
+    path a user has (`dpdjax.io.write_checkpoint`, then `Job.restore`), the step count
+    (and so the schedule time) continuing.
+
+    Args:
+      base: the case's `Config`.
+      stages: ``(label, load_toml, steps, skip)`` tuples; the stage's averaging window
+        is its last ``steps - skip`` steps.
+      work: folder for the checkpoint that carries the state from stage to stage.
+      frame_fn: ``(job, state) -> value`` recorded every chunk (None: no frames).
+      log: ``str -> None`` for progress lines.
+
+    Returns:
+      ``(system, [StageRecord])``.
+    """
+    chunk = base.run.chunk_steps
+    never = off_interval(chunk)
+    ckpt = pathlib.Path(work) / "stage.ckpt.h5"
+    system, records = None, []
+    for label, load, steps, skip in stages:
+        config = with_load(base, load).replace_run(
+            steps=steps, leak_every=never, checkpoint_every=never,
+            frame_every=chunk if frame_fn else never)
+        if system is None:
+            system, x, v = build_system(config)
+            job = Job(system)
+            state = job.start(x, v)
+            leaks = job.leak_count(state)
+            log(f"  built {system.counts()}; leaks at start: gas outside "
+                f"{leaks['gas_outside']}, water inside {leaks['water_inside']}")
+        else:
+            job = Job(dataclasses.replace(system, config=config))
+            state = job.restore(io.read_checkpoint(ckpt))
+        start = int(state.step)
+        recorder = io.MemoryWriter(frame_fn)
+        t0 = time.perf_counter()
+        result = job.advance(state, steps, writer=recorder)
+        wall = time.perf_counter() - t0
+        if result.reason != "done":
+            raise RuntimeError(f"stage {label}: {result.reason}: {result.message}")
+        io.write_checkpoint(ckpt, job, result.state)
+        leaks = {k: v for k, v in job.leak_count(result.state).items() if k != "leaked"}
+        series = recorder.series()
+        records.append(StageRecord(label, start, steps, (start + skip, start + steps),
+                                   series, recorder.frames, leaks, wall,
+                                   result.steps_per_second))
+        log(f"  stage {label}: {steps} steps in {wall:.0f} s ({result.steps_per_second:.1f}"
+            f" steps/s after compile); T = {series['temperature'][-1]:.3f}; leaks: gas "
+            f"outside {leaks['gas_outside']}, water inside {leaks['water_inside']}")
+    ckpt.unlink(missing_ok=True)
+    return system, records

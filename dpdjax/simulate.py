@@ -24,7 +24,8 @@ The state is a `State`: the integrator's `dpdjax.integrate.MDState` and the neig
 list (`dpdjax.dpd.neighbors.PairList`), whose capacity is a static shape. A chunk
 reports, besides its samples, whether any rebuild overflowed that capacity, whether the
 state stayed finite and the largest one-step move of any bead (`Report`); acting on those
-needs the host (a new capacity is a new shape).
+needs the host (a new capacity is a new shape). The multiple-time-step scheme
+(``substeps`` > 1) is `dpdjax.impulse`, the chunk samples `dpdjax.sampling`.
 
 Gradients (`rollout`): a run of ``n_chunks x chunk_steps`` steps under ``lax.scan``
 with each chunk ``jax.checkpoint``-ed stores only the chunk-start states on the forward
@@ -55,10 +56,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax import geometry, integrate, observables
+from dpdjax import geometry, impulse, integrate, sampling
 from dpdjax._pytree import dataclass_pytree as _dataclass_pytree
 from dpdjax import membrane as mb
-from dpdjax import shell_observables as so
+from dpdjax.checkpointed import checkpointed_scan
 from dpdjax.dpd import cell_list as _cell_list
 from dpdjax.dpd import forces as _forces
 from dpdjax.dpd import neighbors as _neighbors
@@ -178,12 +179,6 @@ def cast_params(tree, dtype):
     return jax.tree_util.tree_map(cast, tree)
 
 
-def _masses(dpd: DPDParameters, species, n: int) -> jax.Array:
-    if species is None:
-        return jnp.broadcast_to(dpd.mass[0], (n,))
-    return dpd.mass[species]
-
-
 def _wall_mask(params: DPDParameters, species, wall_species) -> np.ndarray | None:
     """``[N]`` bool mask of the beads of ``wall_species`` (checked: zero mutual a, gamma)."""
     if not wall_species:
@@ -277,13 +272,7 @@ class Simulator:
             fast_species = ("shell", "gas")
         self.n_fast = 0
         if self.impulse and species is not None:
-            ids = [dpd.species.index(name) for name in fast_species if name in dpd.species]
-            fast = np.isin(species, ids)
-            self.n_fast = int(fast.sum())
-            if not fast[: self.n_fast].all():
-                raise ValueError("fast_species: the beads of " + ", ".join(fast_species)
-                                 + " must come first (shell, then gas, then water); "
-                                 "allowed: the bead order of dpdjax.system")
+            self.n_fast = impulse.fast_group_size(dpd.species, species, fast_species)
         self.species_names = dpd.species
         self.n_species = dpd.n_species
         self.cutoff = dpd.cutoff
@@ -310,6 +299,12 @@ class Simulator:
     @property
     def n_vertices(self) -> int:
         return 0 if self.shell is None else self.shell.n_vertices
+
+    def masses(self, dpd: DPDParameters, n: int) -> jax.Array:
+        """``[n]`` bead masses of ``dpd`` (one-species fluid: all of species 0)."""
+        if self.species is None:
+            return jnp.broadcast_to(dpd.mass[0], (n,))
+        return dpd.mass[self.species]
 
     # -------------------------------------------------------------- host: allocation
     def allocate(self, positions, extra_capacity: int = 0, capacity=None
@@ -343,7 +338,7 @@ class Simulator:
         return geometry.unwrap(positions[: self.n_vertices], self.shell.tree,
                             jnp.asarray(self.box, positions.dtype))
 
-    def _vertex_force(self, params: Params, vertices: jax.Array, step) -> jax.Array:
+    def vertex_force(self, params: Params, vertices: jax.Array, step) -> jax.Array:
         """``[n_v, 3]`` membrane force ``-grad U`` (S9/S14 + S33, autodiff) plus the
         loads at unwrapped ``vertices``."""
         shell = self.shell
@@ -359,12 +354,12 @@ class Simulator:
     def shell_force(self, params: Params, positions: jax.Array, step) -> jax.Array:
         """``[N, 3]`` membrane force ``-grad U`` (S9/S14 + S33, autodiff) plus the loads,
         on the vertex rows; zero on the fluid rows."""
-        f = self._vertex_force(params, self.shell_vertices(positions), step)
+        f = self.vertex_force(params, self.shell_vertices(positions), step)
         rest = jnp.zeros((positions.shape[0] - self.n_vertices, 3), positions.dtype)
         return jnp.concatenate([f, rest])
 
-    def _pairs_force(self, params: Params, x, v, species, idx, step, seed, dt, **options
-                     ) -> jax.Array:
+    def pairs_force(self, params: Params, x, v, species, idx, step, seed, dt, **options
+                    ) -> jax.Array:
         """``[rows, 3]`` DPD force (Eqs. 1-3) of the pairs ``idx`` at ``step``, the random
         force scaled for the step ``dt``; ``options`` as in `dpd_forces`."""
         dtype = x.dtype
@@ -374,43 +369,13 @@ class Simulator:
 
     def force(self, params: Params, positions, velocities, step, pairs, seed) -> jax.Array:
         """``[N, 3]`` total force at ``step``: DPD pairs (Eqs. 1-3), shell, extra term."""
-        f = self._pairs_force(params, positions, velocities, self.species, pairs.idx, step,
-                              seed, params.dt)
+        f = self.pairs_force(params, positions, velocities, self.species, pairs.idx, step,
+                             seed, params.dt)
         if self.shell is not None:
             f = f + self.shell_force(params, positions, step)
         if self.extra_force is not None:
             f = f + self.extra_force(params, positions, velocities, step, pairs)
         return f
-
-    def slow_force(self, params: Params, positions, velocities, step, pairs, seed
-                   ) -> jax.Array:
-        """``[N, 3]`` outer force of the multiple-time-step scheme: the DPD pairs of two
-        fluid beads outside the fast group (``i >= n_fast``), and the extra term."""
-        f = self._pairs_force(params, positions, velocities, self.species, pairs.idx, step,
-                              seed, params.dt, first_from=self.n_fast)
-        if self.extra_force is not None:
-            f = f + self.extra_force(params, positions, velocities, step, pairs)
-        return f
-
-    def fast_force(self, params: Params, positions, velocities, step, pairs, seed,
-                   substep) -> jax.Array:
-        """``[N, 3]`` inner force of the multiple-time-step scheme at inner step
-        ``substep`` (0 .. n - 1) of outer step ``step``: the shell's own force (membrane
-        energy, vertex loads) and every DPD pair with a bead of the fast group (shell
-        vertices and gas, ``pairs.fast``), its random force scaled for ``dt / n`` and
-        keyed on ``(seed, step, substep)``."""
-        return self._fast_rows(params, positions, velocities, self.species,
-                               pairs.fast.pairs, pairs.fast.pairs,
-                               self.shell_vertices(positions), step, seed, substep)
-
-    def _fast_rows(self, params, x, v, species, pair_rows, pair_ids, vertices, step, seed,
-                   substep):
-        """The fast force on the rows of ``x`` (all beads, or the active rows of a step
-        with ``pair_rows`` indexing them); the noise keyed on the bead ids ``pair_ids``."""
-        f = self._pairs_force(params, x, v, species, pair_rows, step, seed,
-                              params.dt / self.substeps, substep=substep,
-                              noise_pairs=pair_ids)
-        return f.at[: self.n_vertices].add(self._vertex_force(params, vertices, step))
 
     def init_fn(self, params: Params, positions, velocities, pairs, seed=0,
                 step=0) -> State:
@@ -421,12 +386,7 @@ class Simulator:
         positions = jnp.mod(positions, jnp.asarray(self.box, positions.dtype))
         seed = jnp.asarray(seed, jnp.uint32)
         if self.impulse:
-            step = jnp.asarray(step, jnp.int32)
-            fast = self.fast_force(params, positions, velocities, step, pairs, seed,
-                                   self.substeps - 1)
-            slow = self.slow_force(params, positions, velocities, step, pairs, seed)
-            md = integrate.MDState(positions, velocities, slow + fast,
-                                   jnp.zeros_like(positions), step, seed, fast)
+            md = impulse.init_md(self, params, positions, velocities, pairs, seed, step)
             return State(md, pairs)
 
         def force_fn(x, v, n, nbrs):
@@ -438,14 +398,15 @@ class Simulator:
     def step_fn(self, params: Params, state: State, axis_name=None) -> State:
         """One modified velocity-Verlet step S81-S84 (the list refreshed between S81 and
         S83, half-skin rule), or with ``substeps`` > 1 one step of the impulse scheme
-        (`_impulse_step`). ``axis_name``: the replica axis when called under
+        (`dpdjax.impulse`). ``axis_name``: the replica axis when called under
         ``jax.vmap(..., axis_name=...)`` (the list is then rebuilt only on steps where a
         replica needs it, `dpdjax.dpd.neighbors.update`)."""
         if self.impulse:
-            return self._impulse_step(params, state, axis_name)
+            return State(*impulse.impulse_step(self, params, state.md, state.pairs,
+                                               axis_name))
         md = state.md
         dpd = self.dpd_at(params, md.step + 1)
-        masses = _masses(dpd, self.species, md.positions.shape[0])
+        masses = self.masses(dpd, md.positions.shape[0])
 
         def force_fn(x, v, n, nbrs):
             return self.force(params, x, v, n, nbrs, md.seed)
@@ -456,86 +417,6 @@ class Simulator:
             prepare_fn=lambda x, nbrs: _neighbors.update(nbrs, x, axis_name))
         return State(md, pairs)
 
-    def _impulse_step(self, params: Params, state: State, axis_name=None) -> State:
-        """One step of the impulse (r-RESPA) multiple-time-step scheme.
-
-        With ``dt`` the outer step, ``h = dt / n``, F_s the slow force (`slow_force`:
-        DPD pairs of two beads outside the fast group, extra term) and F_f the fast one
-        (`fast_force`: the shell's own force and every DPD pair with a shell or gas
-        bead):
-
-            v += dt/2 F_s(t) / m                                   (slow half kick)
-            n times:  v += h/2 F_f / m;  x += h v;  F_f = F_f(x, v);  v += h/2 F_f / m
-            F_s(t+dt) = F_s(x(t+dt), v)     (v before the last inner closing kick)
-            v += dt/2 F_s(t+dt) / m                                (slow half kick)
-
-        Each velocity-dependent force sees the half-kicked velocity (S82's predictor at
-        lambda = 1/2), so with n = 1 this is S81-S84 (the inner noise of substep 0 and
-        the slow noise share a key, but no pair is in both groups). The light, strongly
-        coupled beads (shell vertices of mass 0.016, gas of 1.3e-3, with shell-fluid
-        gamma = 50 at k = 1/4) have friction rates ~1e4 / tau, so their pairs are inner:
-        only water-water pairs, on beads of mass 1, see the outer step. The list is
-        refreshed before the last inner force evaluation; the inner evaluations before it
-        use the list valid at the step's start (a bead moves less than one step's move
-        in between, and a pair entering r_c carries w ~ 0 there). ``MDState.forces`` is
-        F_s + F_f; ``fast_forces`` carries F_f (restarts stay exact).
-        """
-        md = state.md
-        n = self.substeps
-        dtype = md.positions.dtype
-        dt = jnp.asarray(params.dt, dtype)
-        h = dt / n
-        step = md.step + 1
-        dpd = self.dpd_at(params, step)
-        inv_mass = (1.0 / _masses(dpd, self.species, md.positions.shape[0]).astype(dtype)
-                    )[:, None]
-        box = jnp.asarray(self.box, dtype)
-        nv = self.n_vertices
-        fast_pairs = state.pairs.fast
-        active = fast_pairs.active            # [M]: fast beads, then their partners
-
-        def rows(a):
-            return a.at[active].get(mode="clip")   # padded slots repeat a row, unused
-
-        inv_mass_a = rows(inv_mass)
-        species_a = rows(self.species)
-
-        def kick_drift(x, v, f, displacement):
-            v = v + (0.5 * h) * f * inv_mass_a
-            delta = h * v
-            return x + delta, v, displacement + delta
-
-        def substep(carry, k):
-            x, v, f, displacement = carry
-            x, v, displacement = kick_drift(x, v, f, displacement)
-            f = self._fast_rows(params, x, v, species_a, fast_pairs.local, fast_pairs.pairs,
-                                x[:nv], step, md.seed, k)
-            return (x, v + (0.5 * h) * f * inv_mass_a, f, displacement), None
-
-        # The inner steps run on the M active rows only (every other bead feels no fast
-        # force and just drifts, dt v at the end); inside the step the vertices stay in
-        # one piece (no unwrap per inner step) and no row is wrapped.
-        velocities = md.velocities + (0.5 * dt) * (md.forces - md.fast_forces) * inv_mass
-        x_a = rows(md.positions).at[:nv].set(self.shell_vertices(md.positions))
-        carry = (x_a, rows(velocities), rows(md.fast_forces), rows(md.displacement))
-        carry, _ = jax.lax.scan(substep, carry, jnp.arange(n - 1, dtype=jnp.int32))
-        # the last inner step, with the list refreshed before its force evaluation; both
-        # forces at x(t + dt) see the velocity before their closing kicks
-        x_a, v_a, d_a = kick_drift(*carry)
-
-        def merge(whole, part):
-            return whole.at[active].set(part, mode="drop")
-
-        positions = jnp.mod(merge(md.positions + dt * velocities, x_a), box)
-        displacement = merge(md.displacement + dt * velocities, d_a)
-        velocities = merge(velocities, v_a)
-        pairs = _neighbors.update(state.pairs, positions, axis_name)
-        fast = self.fast_force(params, positions, velocities, step, pairs, md.seed, n - 1)
-        slow = self.slow_force(params, positions, velocities, step, pairs, md.seed)
-        velocities = velocities + (0.5 * h) * fast * inv_mass + (0.5 * dt) * slow * inv_mass
-        return State(integrate.MDState(positions, velocities, slow + fast, displacement,
-                                       step, md.seed, fast), pairs)
-
     def energy(self, params: Params, state: State) -> jax.Array:
         """Total energy: kinetic + DPD conservative (``a r_c w^2 / 2`` per pair, the
         potential of Eq. 1 with S79) + membrane; conserved without the thermostat (gamma =
@@ -543,7 +424,7 @@ class Simulator:
         md = state.md
         dpd = self.dpd_at(params, md.step)
         x = md.positions
-        m = _masses(dpd, self.species, x.shape[0]).astype(x.dtype)
+        m = self.masses(dpd, x.shape[0]).astype(x.dtype)
         kinetic = 0.5 * jnp.sum(m[:, None] * md.velocities ** 2)
         t = _forces.pair_terms(x, md.velocities, self.species, state.pairs.idx, dpd,
                                jnp.asarray(self.box, x.dtype), md.seed, md.step,
@@ -601,72 +482,12 @@ class Simulator:
 
     # -------------------------------------------------------------- observables
     def fluid_sample(self, params: Params, state: State) -> dict[str, jax.Array]:
-        """Fluid observables: temperature, pressure parts, momentum, MSD.
-
-        Returns:
-          dict with ``temperature []``, ``pressure_kinetic``, ``pressure_conservative``,
-          ``pressure_dissipative``, ``pressure_random`` (``[]`` each, ``tr(P) / 3``),
-          ``pressure_tensor [3, 3]`` (total), ``momentum [3]``, ``msd []``.
-        """
-        md = state.md
-        dtype = md.positions.dtype
-        dpd = self.dpd_at(params, md.step)
-        masses = _masses(dpd, self.species, md.positions.shape[0]).astype(dtype)
-        tensor = observables.pressure_tensor(
-            md.positions, md.velocities, masses, self.species, state.pairs.idx, dpd,
-            self.box, md.seed, md.step, jnp.asarray(params.dt, dtype), self.noise)
-        out = {f"pressure_{k}": observables.scalar_pressure(v)
-               for k, v in tensor._asdict().items()}
-        out.update(
-            temperature=observables.kinetic_temperature(md.velocities, masses),
-            pressure_tensor=tensor.total,
-            momentum=observables.total_momentum(md.velocities, masses),
-            msd=observables.mean_squared_displacement(md.displacement),
-        )
-        return out
+        """`dpdjax.sampling.fluid_sample`: temperature, pressure parts, momentum, MSD."""
+        return sampling.fluid_sample(self, params, state)
 
     def coupled_sample(self, params: Params, state: State) -> dict[str, jax.Array]:
-        """The coupled run's raw observables (turned into pressures and temperatures on
-        the host by `dpdjax.runner.observables`): the region-resolved virial, the
-        ``a_ab`` table of the step, per-species kinetic sums, the largest move the coming
-        step will make, and the shell's volume, area, wall pressures, diameters, elastic
-        and bending energies and the loads' observables."""
-        md = state.md
-        x, v = md.positions, md.velocities
-        dtype = x.dtype
-        dpd = self.dpd_at(params, md.step)
-        dt = jnp.asarray(params.dt, dtype)
-        masses = _masses(dpd, self.species, x.shape[0]).astype(dtype)
-        box = jnp.asarray(self.box, dtype)
-        terms = _forces.pair_terms(x, v, self.species, state.pairs.idx, dpd, box, md.seed,
-                                   md.step, dt, self.noise)
-        out = so.region_virial(terms, x, v, self.species, dpd, self.region, 2)
-        out["conservative"] = dpd.conservative          # the virial is recorded without it
-        kinetic = masses * jnp.sum(v * v, axis=-1)
-        out["kinetic_species"] = jnp.zeros(self.n_species, dtype).at[self.species].add(
-            kinetic)
-        step_move = dt * v + (0.5 * dt * dt) * md.forces / masses[:, None]
-        out["max_step_displacement"] = jnp.max(jnp.linalg.norm(step_move, axis=-1))
-        if self.shell is not None:
-            vertices = self.shell_vertices(x)
-            ref = params.reference
-            out["volume"] = geometry.enclosed_volume(vertices, ref.triangles)
-            out["wall_pressure"] = so.wall_pressures(terms, self.species, vertices,
-                                                     ref.triangles, self.n_species)
-            out["area"] = geometry.surface_area(vertices, ref.triangles)
-            if ref.axis_vertices is not None:
-                bottom, top = ref.axis_vertices
-                axis = vertices[top] - vertices[bottom]
-            else:
-                axis = jnp.asarray(self.shell.axis, dtype)
-            out["diameter_along"], out["diameter_across"] = so.diameters(vertices, axis)
-            energies = mb.energy_terms(vertices, ref, params.membrane, self.shell.model)
-            out["energy_elastic"] = (energies.get("lim", jnp.zeros((), dtype))
-                                     + energies.get("orthotropic", jnp.zeros((), dtype)))
-            out["energy_bending"] = energies.get("kantor", jnp.zeros((), dtype))
-            for load in params.loads:
-                out.update(load.observe(vertices))
-        return out
+        """`dpdjax.sampling.coupled_sample`: the coupled run's raw observables."""
+        return sampling.coupled_sample(self, params, state)
 
 
 def rollout(sim: Simulator, params: Params, state: State, n_chunks: int,
@@ -674,9 +495,10 @@ def rollout(sim: Simulator, params: Params, state: State, n_chunks: int,
             axis_name=None) -> tuple[State, Report]:
     """``n_chunks`` chunks of ``chunk_steps`` steps, for gradients through long runs.
 
-    Each chunk is ``jax.checkpoint``-ed (``checkpoint=True``): reverse mode keeps the
-    ``n_chunks`` chunk-start states and recomputes one chunk's steps at a time, so memory
-    grows as ``n_chunks + chunk_steps`` states instead of their product.
+    Each chunk is ``jax.checkpoint``-ed (``checkpoint=True``,
+    `dpdjax.checkpointed.checkpointed_scan`): reverse mode keeps the ``n_chunks``
+    chunk-start states and recomputes one chunk's steps at a time, so memory grows as
+    ``n_chunks + chunk_steps`` states instead of their product.
 
     Returns:
       ``(end state, reports)``: the chunks' `Report` stacked along a leading axis (the
@@ -689,10 +511,4 @@ def rollout(sim: Simulator, params: Params, state: State, n_chunks: int,
     def chunk(s):
         return sim.chunk_fn(params, s, chunk_steps, axis_name)
 
-    if checkpoint:
-        chunk = jax.checkpoint(chunk)
-
-    def body(s, _):
-        return chunk(s)
-
-    return jax.lax.scan(body, state, None, length=n_chunks)
+    return checkpointed_scan(chunk, state, n_chunks, checkpoint)

@@ -178,8 +178,36 @@ class Parameter:
         return MODEL_UNIT_NAMES[self.unit]
 
 
-def _row(units, key, description, si_value, unit):
-    return Parameter(key, description, units.to_model(si_value, unit), si_value, unit)
+# Table S3's rows, each described once: key -> (description, SI unit). Each system lists
+# the keys it has, in the table's order (`_table`).
+_TABLE_S3 = {
+    "height": ("H = H_cyl + 2 H_cone, GV height", "m"),
+    "cone_height": ("H_cone, cone height", "m"),
+    "diameter": ("D_0, diameter", "m"),
+    "radius": ("R_0, radius", "m"),
+    "thickness": ("h, shell thickness", "m"),
+    "shell_density": ("rho_s, shell mass density", "kg/m^3"),
+    "gas_density": ("rho_gas, gas mass density", "kg/m^3"),
+    "young_t_3d": ("E_t^3D, transverse Young's modulus", "Pa"),
+    "young_l_3d": ("E_l^3D, longitudinal Young's modulus", "Pa"),
+    "young_3d": ("E_3D, Young's modulus", "Pa"),
+    "poisson_lt": ("nu_lt, Poisson's ratio", "1"),
+    "poisson": ("nu, Poisson's ratio", "1"),
+    "area_modulus": ("K_a, bulk modulus (x f_scale)", "N/m"),
+    "shear_modulus": ("mu, shear modulus (x f_scale)", "N/m"),
+    "longitudinal_shear": ("mu_L, shear modulus (x f_scale)", "N/m"),
+    "anisotropic_stiffness": ("c, anisotropic stiffness (x f_scale)", "N/m"),
+    "bending": ("kappa_C = kappa_b, Kantor bending parameter", "J"),
+}
+
+
+def _table(units, si_values):
+    """``{key: SI value}`` -> ``{key: Parameter}`` in the same order."""
+    rows = {}
+    for key, si_value in si_values.items():
+        description, unit = _TABLE_S3[key]
+        rows[key] = Parameter(key, description, units.to_model(si_value, unit), si_value, unit)
+    return rows
 
 
 def _kantor_bending(units, young_2d, thickness, poisson):
@@ -203,24 +231,13 @@ def gv_parameters(inputs: GVInputs = GVInputs(), units: UnitSet = GV_UNITS):
         shear = inputs.shear_3d * h
     ka, mu, mul, c = (float(v) * units.f_scale
                       for v in elastic.orthotropic_moduli(et, el, nu, float(shear)))
-    rows = [
-        _row(units, "height", "H = H_cyl + 2 H_cone, GV height", inputs.height, "m"),
-        _row(units, "cone_height", "H_cone, cone height", inputs.cone_height, "m"),
-        _row(units, "diameter", "D_0, diameter", inputs.diameter, "m"),
-        _row(units, "thickness", "h, shell thickness", h, "m"),
-        _row(units, "shell_density", "rho_s, shell mass density", inputs.shell_density, "kg/m^3"),
-        _row(units, "gas_density", "rho_gas, gas mass density", inputs.gas_density, "kg/m^3"),
-        _row(units, "young_t_3d", "E_t^3D, transverse Young's modulus", inputs.young_t_3d, "Pa"),
-        _row(units, "young_l_3d", "E_l^3D, longitudinal Young's modulus", inputs.young_l_3d, "Pa"),
-        _row(units, "poisson_lt", "nu_lt, Poisson's ratio", nu, "1"),
-        _row(units, "area_modulus", "K_a, bulk modulus (x f_scale)", ka, "N/m"),
-        _row(units, "shear_modulus", "mu, shear modulus (x f_scale)", mu, "N/m"),
-        _row(units, "longitudinal_shear", "mu_L, shear modulus (x f_scale)", mul, "N/m"),
-        _row(units, "anisotropic_stiffness", "c, anisotropic stiffness (x f_scale)", c, "N/m"),
-        _row(units, "bending", "kappa_C = kappa_b, Kantor bending parameter",
-             _kantor_bending(units, et, h, nu), "J"),
-    ]
-    return {p.key: p for p in rows}
+    return _table(units, {
+        "height": inputs.height, "cone_height": inputs.cone_height,
+        "diameter": inputs.diameter, "thickness": h,
+        "shell_density": inputs.shell_density, "gas_density": inputs.gas_density,
+        "young_t_3d": inputs.young_t_3d, "young_l_3d": inputs.young_l_3d, "poisson_lt": nu,
+        "area_modulus": ka, "shear_modulus": mu, "longitudinal_shear": mul,
+        "anisotropic_stiffness": c, "bending": _kantor_bending(units, et, h, nu)})
 
 
 def emb_parameters(inputs: EMBInputs = EMBInputs(), units: UnitSet = EMB_UNITS):
@@ -228,19 +245,12 @@ def emb_parameters(inputs: EMBInputs = EMBInputs(), units: UnitSet = EMB_UNITS):
     h = inputs.thickness
     e2d = inputs.young_3d * h
     ka, mu = (float(v) * units.f_scale for v in elastic.isotropic_moduli(e2d, inputs.poisson))
-    rows = [
-        _row(units, "radius", "R_0, radius", inputs.radius, "m"),
-        _row(units, "thickness", "h, shell thickness", h, "m"),
-        _row(units, "shell_density", "rho_s, shell mass density", inputs.shell_density, "kg/m^3"),
-        _row(units, "gas_density", "rho_gas, gas mass density", inputs.gas_density, "kg/m^3"),
-        _row(units, "young_3d", "E_3D, Young's modulus", inputs.young_3d, "Pa"),
-        _row(units, "poisson", "nu, Poisson's ratio", inputs.poisson, "1"),
-        _row(units, "area_modulus", "K_a, bulk modulus (x f_scale)", ka, "N/m"),
-        _row(units, "shear_modulus", "mu, shear modulus (x f_scale)", mu, "N/m"),
-        _row(units, "bending", "kappa_C = kappa_b, Kantor bending parameter",
-             _kantor_bending(units, e2d, h, inputs.poisson), "J"),
-    ]
-    return {p.key: p for p in rows}
+    return _table(units, {
+        "radius": inputs.radius, "thickness": h,
+        "shell_density": inputs.shell_density, "gas_density": inputs.gas_density,
+        "young_3d": inputs.young_3d, "poisson": inputs.poisson,
+        "area_modulus": ka, "shear_modulus": mu,
+        "bending": _kantor_bending(units, e2d, h, inputs.poisson)})
 
 
 def derive_parameters(kind: str):

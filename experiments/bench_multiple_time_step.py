@@ -63,9 +63,9 @@ def main(argv=None) -> int:
             from dpdjax.config import parse_config
 
             text_cfg = system.config.source.replace(
-                f"\nskin = {system.config.dpd['skin']:g}", f"\nskin = {float(skin):g}")
+                f"\nskin = {system.config.dpd.skin:g}", f"\nskin = {float(skin):g}")
             sys_at = dataclasses.replace(system, config=parse_config(text_cfg))
-            assert sys_at.config.dpd["skin"] == float(skin), text
+            assert sys_at.config.dpd.skin == float(skin), text
         cfg = sys_at.config.replace_run(dt=dt, substeps=n, chunk_steps=steps,
                                         sample_every=steps, equilibrate_steps=0,
                                         frame_every=steps, checkpoint_every=steps,

@@ -96,35 +96,32 @@ def main(argv=None) -> int:
         print(f"built {system.counts()} in {build_s:.1f} s; relaxation {relax}; "
               f"leaks at start: {leaks[0]}", flush=True)
 
-    class Leaks:
-        def append_observables(self, obs):
-            for key in series:
-                if key in obs:
-                    series[key].append(float(obs[key][-1]))
+    def measured():
+        """Leak rows and chunk-end series so far, after those of a resumed run."""
+        new = recorder.chunk_ends(series)
+        return leaks + recorder.leaks, {k: w + new.get(k, []) for k, w in series.items()}
 
-        def append_leaks(self, step, counts):
-            row = dict(step=step, **{k: w for k, w in counts.items() if k != "leaked"})
-            leaks.append(row)
-            print(f"step {step}: {row}", flush=True)
-            # a cut-off run keeps what it measured so far
-            partial.write_text(json.dumps({"leaks": leaks, "series": series,
-                                           "relax": relax}))
+    def save_partial(step, row):
+        print(f"step {step}: {row}", flush=True)
+        # a cut-off run keeps what it measured so far
+        done_leaks, done_series = measured()
+        partial.write_text(json.dumps({"leaks": done_leaks, "series": done_series,
+                                       "relax": relax}))
 
-        def write_frame(self, *_):
-            pass
-
+    recorder = io.MemoryWriter(on_leaks=save_partial, keep_frames=False)
     t1 = time.perf_counter()
-    result = job.advance(state, args.steps - int(state.step), writer=Leaks(),
+    result = job.advance(state, args.steps - int(state.step), writer=recorder,
                          checkpoint=lambda s_: io.write_checkpoint(ckpt_path, job, s_),
                          progress=lambda p: print(
                              f"step {p['step']}  {p['steps_per_second']:.2f} steps/s  "
                              f"T = {p['temperature']:.3f}  V = {p['volume']:.3f}",
                              flush=True) if p["step"] % 500 == 0 else None)
     total_s = time.perf_counter() - t1
+    leaks, series = measured()
     rate = result.steps_per_second
     out = {
         "gas_calibration": system.gas_calibration,
-        "steps": args.steps, "dt": config.run["dt"], "dtype": config.run["dtype"],
+        "steps": args.steps, "dt": config.run.dt, "dtype": config.run.dtype,
         "beads": system.counts(), "n_beads": system.n_beads, "reason": result.reason,
         "message": result.message, "build_s": build_s, "run_s_with_compile": total_s,
         "steps_per_second": rate, "particle_steps_per_second": rate * system.n_beads,

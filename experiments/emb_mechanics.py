@@ -139,7 +139,7 @@ def stretching(level: int, forces_rel) -> dict:
     north, south = np.flatnonzero(polar < CAP_ANGLE), np.flatnonzero(polar > math.pi - CAP_ANGLE)
     equator = np.flatnonzero(np.abs(X[:, 2]) < EQUATOR_BAND * radius)
     # 3-2-1 pins on the stretch axis: the poles and an equator vertex (qs.make_problem)
-    problem = qs.make_problem(mesh, params, pin_vertices=(
+    problem = qs.make_problem(mesh, pin_vertices=(
         mesh.groups["north"][0], mesh.groups["south"][0], equator[0]))
     rho0 = np.hypot(X[equator, 0], X[equator, 1])
     d0 = 2.0 * radius
@@ -176,7 +176,7 @@ def compression(level: int, pressures_rel) -> dict:
             ("isotropic", emb_params(), MembraneModel(), {}),
             ("orthotropic", gv_material_params(), MembraneModel(elasticity="orthotropic"),
              {"axis": (0.0, 0.0, 1.0)})):
-        problem = qs.make_problem(mesh, params, model=model, **kw)
+        problem = qs.make_problem(mesh, model=model, **kw)
         if name == "isotropic":
             slope_theory = -3.0 * r_eff / (4.0 * params.area_modulus)         # S71
             theory = {"S71": slope_theory,
@@ -216,7 +216,7 @@ def buckling(level: int, radii, steps: int, bisections: int = 5,
     for radius in radii:
         t0 = time.time()
         mesh = icosphere(radius, level)
-        problem = qs.make_problem(mesh, params)
+        problem = qs.make_problem(mesh)
         p_classical = classical_buckling_pressure(params, radius)
         values = np.linspace(0.5, 1.3, steps) * p_classical
         path = qs.continuation(problem, params, lambda p: qs.make_load(problem, pressure=p),

@@ -95,7 +95,7 @@ def run(quick: bool = False, out_dir="out/gv", plot: bool = True,
     fields = {}
     free = None
     if "stretch" in parts or "compress" in parts:
-        free = qs.make_problem(mesh, params, model=MODEL)
+        free = qs.make_problem(mesh, model=MODEL)
     if "stretch" in parts:
         rows = []
         for eps in strains:
@@ -112,7 +112,7 @@ def run(quick: bool = False, out_dir="out/gv", plot: bool = True,
         res["stretching"] = {"rows": rows, **_summary(rows, {"E_l": c["E_l"],
                                                              "nu_lt": c["nu_lt"]})}
     if "torsion" in parts:
-        held = qs.make_problem(mesh, params, model=MODEL,
+        held = qs.make_problem(mesh, model=MODEL,
                                fixed={"cap_top": "xyz", "cap_bottom": "xyz"})
         top, bottom = mesh.groups["cap_top"], mesh.groups["cap_bottom"]
         rows = []

@@ -233,9 +233,9 @@ def main(argv=None) -> int:
         return 0
     config = load_config(args.config)
     config = dataclasses.replace(config, loads=tuple(l for l in config.loads
-                                                      if l.get("type") != "pressure"))
+                                                      if l.type != "pressure"))
     system, x, v = build_system(config)
-    start = Job(system).relax_fluid(x) if config.run["equilibrate_steps"] > 0 else x
+    start = Job(system).relax_fluid(x) if config.run.equilibrate_steps > 0 else x
     results = []
     for text in args.settings:
         dt, n = parse_setting(text)

@@ -64,7 +64,7 @@ def run(quick: bool = False, out_dir: str | pathlib.Path | None = "out/sheet",
     params = sheet_params()
     model = MembraneModel(elasticity="orthotropic", bending=False)
     # Dead tensile loads stiffen the rotations: pin translations only (qs.make_problem).
-    free_sheet = qs.make_problem(mesh, params, model=model, axis=(1.0, 0.0, 0.0),
+    free_sheet = qs.make_problem(mesh, model=model, axis=(1.0, 0.0, 0.0),
                                  fixed={"all": "z"}, pin_rigid="translations")
     X = mesh.vertices
     lx, ly = size
@@ -115,9 +115,9 @@ def run(quick: bool = False, out_dir: str | pathlib.Path | None = "out/sheet",
     boundary[mesh.boundary_vertices] = True
     clamp_all = qs.dof_mask(mesh, {"all": "z"})
     clamp_all[boundary, :2] = True
-    affine = qs.make_problem(mesh, params, model=model, axis=(1.0, 0.0, 0.0), fixed=clamp_all)
+    affine = qs.make_problem(mesh, model=model, axis=(1.0, 0.0, 0.0), fixed=clamp_all)
     clamp_tb = qs.dof_mask(mesh, {"all": "z", "top": "xy", "bottom": "xy"})
-    top_bottom = qs.make_problem(mesh, params, model=model, axis=(1.0, 0.0, 0.0),
+    top_bottom = qs.make_problem(mesh, model=model, axis=(1.0, 0.0, 0.0),
                                  fixed=clamp_tb)
     top = mesh.groups["top"]
     rows_shear = []

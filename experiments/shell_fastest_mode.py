@@ -54,8 +54,8 @@ def fastest_mode(path) -> dict:
     return {"config": str(path), "vertices": mesh.n_vertices,
             "vertex_mass": shell.vertex_mass, "omega_max": omega,
             "period": 2 * math.pi / omega, "verlet_limit": 2.0 / omega,
-            "first_resonance": math.pi / omega, "dt": config.run["dt"],
-            "omega_dt": omega * config.run["dt"]}
+            "first_resonance": math.pi / omega, "dt": config.run.dt,
+            "omega_dt": omega * config.run.dt}
 
 
 def main(argv=None) -> int:

@@ -1,4 +1,5 @@
-"""GV stretching in DPD water (experiments/dynamic_mechanics.py --quick), ~1-2 min on 2 cores.
+"""GV stretching in DPD water (`dpdjax.dynamic.gv_stretching`, the run of
+experiments/dynamic_mechanics.py --quick), ~1-2 min on 2 cores.
 
 The quick run: the Table S3 GV on a coarse mesh (edge 0.8 r_c, 290 vertices) in a
 7 x 7 x 17 box of DPD water, gas inside, held at F = 0 and then pulled by tweezers
@@ -20,35 +21,30 @@ softening on the finer edge-0.5 mesh: E_l 10.8 +- 1.0 % below the quasi-static o
 ones (k_ws = 1/4, gamma_ws = 50) and the fluid relaxation.
 """
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).parents[1] / "experiments" / "dynamic_mechanics.py"
+from dpdjax import dynamic
+from dpdjax.config import load_config
+from dpdjax.io.jsonable import jsonable
+
+CONFIG = Path(__file__).parents[1] / "configs" / "dynamic_gv_quick.toml"
 
 # Upper bound of the entropic softening: the full run's 11 % on the finer mesh, with room.
 SOFTENING_ALLOWANCE = 0.15
 SIGMAS = 4.0
 
-
-
 pytestmark = pytest.mark.slow   # the module fixture builds and runs a GV in water (~100 s)
 
+
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    spec = importlib.util.spec_from_file_location("dynamic_mechanics", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module       # its dataclasses resolve their own module
-    spec.loader.exec_module(module)
-    out = tmp_path_factory.mktemp("dynamic_mechanics")
-    report = module.main(["--quick", "--out", str(out)])
-    assert (out / "dynamic_mechanics.json").exists()
-    assert (out / "dynamic_mechanics.png").exists()
-    json.loads((out / "dynamic_mechanics.json").read_text())     # valid JSON
-    return report["gv"]
+def quick():
+    report = dynamic.gv_stretching(load_config(CONFIG), dynamic.PLANS["gv_quick"],
+                                   strains=dynamic.GV_STRAINS[-1:], log=lambda line: None)
+    json.loads(json.dumps(jsonable(report)))     # the experiment writes it as JSON
+    return report
 
 
 def test_gv_stays_impermeable(quick):

@@ -116,7 +116,7 @@ def test_substeps_config():
     with pytest.raises(ConfigError, match="run.substeps"):
         parse_config(water + "substeps = 0\n")
     config = parse_config(SMALL.replace("\ndt = 1e-4\n", "\ndt = 1e-3\nsubsteps = 10\n"))
-    assert config.run["substeps"] == 10
+    assert config.run.substeps == 10
 
 
 def test_bounds_against_dense_eigenvalues_and_a_two_bead_friction(nve):

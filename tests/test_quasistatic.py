@@ -32,7 +32,7 @@ EMB = MembraneParams(area_modulus=4.42e5, shear_modulus=1.47e5, bending=204.3)
 @pytest.fixture(scope="module")
 def sphere_problem():
     mesh = icosphere(4.0, 2)
-    return mesh, qs.make_problem(mesh, EMB)
+    return mesh, qs.make_problem(mesh)
 
 
 def test_sparse_hessian_matches_dense_with_tip_axis():
@@ -43,7 +43,7 @@ def test_sparse_hessian_matches_dense_with_tip_axis():
     params = MembraneParams(area_modulus=3.11e4, shear_modulus=1.67e4,
                             longitudinal_shear=1.67e4, anisotropic_stiffness=1.43e5,
                             bending=16.14)
-    problem = qs.make_problem(mesh, params, model=MembraneModel(elasticity="orthotropic"))
+    problem = qs.make_problem(mesh, model=MembraneModel(elasticity="orthotropic"))
     assert list(problem.pattern.dense) == sorted(mesh.groups["tips"])
     rng = np.random.default_rng(0)
     x = mesh.vertices + 0.03 * rng.standard_normal(mesh.vertices.shape)
@@ -116,7 +116,7 @@ def test_prescribed_displacements_are_exact():
     """Prescribed DOFs are eliminated, so they hold to the last bit."""
     mesh = sheet(4.0, 2.0, 0.5)
     params = MembraneParams(area_modulus=10.0, shear_modulus=5.0)
-    problem = qs.make_problem(mesh, params, model=MembraneModel(bending=False),
+    problem = qs.make_problem(mesh, model=MembraneModel(bending=False),
                               fixed={"all": "z", "left": "xy", "right": "xy"})
     disp = np.zeros_like(mesh.vertices)
     disp[mesh.groups["right"], 0] = 0.04
@@ -210,7 +210,7 @@ def penalty_problem():
     """Level-1 sphere (42 vertices, 120 free DOFs): small enough for dense jax.hessian."""
     mesh = icosphere(4.0, 1)
     params = EMB._replace(area_penalty=3e5, volume_penalty=2e5)
-    return mesh, params, qs.make_problem(mesh, params, model=PENALTY_MODEL)
+    return mesh, params, qs.make_problem(mesh, model=PENALTY_MODEL)
 
 
 def test_global_penalty_hessian_is_exact(penalty_problem):
@@ -258,8 +258,7 @@ def test_newton_converges_with_global_penalties(penalty_problem, sphere_problem)
     eq = qs.solve(problem, params, qs.make_load(problem, pressure=2000.0))
     assert eq.converged and eq.iterations <= 10 and eq.volume < mesh.signed_volume()
     sphere, plain = sphere_problem
-    penalised = qs.make_problem(sphere, EMB._replace(volume_penalty=2e5),
-                                model=MembraneModel(volume_penalty=True))
+    penalised = qs.make_problem(sphere, model=MembraneModel(volume_penalty=True))
     params = EMB._replace(volume_penalty=2e5)
     a = qs.solve(penalised, params, qs.make_load(penalised, pressure=2000.0))
     v0 = sphere.signed_volume()

@@ -159,8 +159,9 @@ def test_config_records_and_replace_run():
     assert tweezers.force == 5.0 and tweezers.groups is None
     assert config.conservative[("shell", "water")] == 100.0
     assert config.kernel_power[("gas", "shell")] == 0.25
-    # the dict reads of the sections these records replaced still work
-    assert config.run["dt"] == config.run.dt and config.shell.get("nope") is None
+    # records are read by attribute only (no dict access to fall back on)
+    with pytest.raises(TypeError):
+        config.run["dt"]
     # replace_run writes its values into the source, so a config parsed from it (here
     # with another load appended) keeps them
     short = config.replace_run(dt=5e-5, steps=300)
@@ -179,26 +180,17 @@ def test_config_records_and_replace_run():
 
 @pytest.mark.parametrize("text", [EMB, GV], ids=["emb", "gv"])
 def test_short_coupled_run(text):
+    from dpdjax.io import MemoryWriter
     from dpdjax.runner import Job
 
     system, x, v = build_system(parse_config(text))
     job = Job(system)
     state = job.start(x, v)
-    rows = []
-
-    class Collect:
-        def append_observables(self, obs):
-            rows.append(obs)
-
-        def append_leaks(self, step, leaks):
-            rows.append({"leaks": leaks["gas_outside"] + leaks["water_inside"]})
-
-        def write_frame(self, *_):
-            pass
-
-    result = job.advance(state, 200, writer=Collect())
+    writer = MemoryWriter(keep_frames=False)
+    result = job.advance(state, 200, writer=writer)
     assert result.reason == "done", result.message
-    volume = np.concatenate([r["volume"] for r in rows if "volume" in r])
+    series = writer.series()
+    volume = series["volume"]
     v0 = system.shell.mesh.signed_volume()
     # The Table S3 shell is stiff (K_a ~ 1e5 k_BT/r_c^2): thermal volume fluctuations are
     # ~1e-3 relative; 1 % would mean a wrong force or a leak of pressure.
@@ -208,16 +200,13 @@ def test_short_coupled_run(text):
     assert leaks["water_candidates"] <= leaks["capacity"]
     for key in ("energy_elastic", "energy_bending", "temperature", "pressure_water",
                 "pressure_inside", "pressure_outside"):
-        series = np.concatenate([r[key] for r in rows if key in r])
-        assert np.all(np.isfinite(series)), key
-    temperature = np.concatenate([r["temperature"] for r in rows if "temperature" in r])
-    assert np.all(np.abs(temperature - 1.0) < 0.2)
+        assert np.all(np.isfinite(series[key])), key
+    assert np.all(np.abs(series["temperature"] - 1.0) < 0.2)
     # The shell, started at 2 k_BT on its stress-free shape, shares its kinetic energy
     # with its elastic energy and sits at ~k_BT (started at k_BT it sat at 0.5 for far
     # longer than this run). Steps 100-200: 5 samples of 3 n_v DOF each (3 % relative
     # noise for 642 vertices, 4 % for the GV); 15 % is > 3 sigma of their mean.
-    shell_t = np.concatenate([r["temperature_shell"] for r in rows if "temperature_shell"
-                              in r])
+    shell_t = series["temperature_shell"]
     assert abs(shell_t[len(shell_t) // 2:].mean() - 1.0) < 0.15, shell_t
 
 

@@ -23,6 +23,9 @@ class MemoryWriter:
         host array); frames are written every ``run.frame_every`` steps.
       on_leaks: optional ``(step, row) -> None`` called after each leak row is kept
         (e.g. to save partial results while a long run goes on).
+      keep_frames: False to keep no frames at all (``write_frame`` does nothing): for runs
+        that only need their observables and leak counts, so a large system's positions
+        are not copied to the host.
 
     Attributes:
       observables: name -> list of the 1-D sample arrays of each chunk (see `series`).
@@ -32,12 +35,14 @@ class MemoryWriter:
     """
 
     def __init__(self, frame_fn: Callable[[Any, Any], Any] | None = None,
-                 on_leaks: Callable[[int, dict], None] | None = None):
+                 on_leaks: Callable[[int, dict], None] | None = None,
+                 keep_frames: bool = True):
         self.observables: dict[str, list[np.ndarray]] = {}
         self.leaks: list[dict] = []
         self.frames: list[tuple[int, Any]] = []
         self.frame_fn = frame_fn
         self.on_leaks = on_leaks
+        self.keep_frames = keep_frames
 
     def append_observables(self, observables: dict) -> None:
         # as TrajectoryWriter: per-sample series only (1-D), not per-chunk arrays
@@ -53,6 +58,8 @@ class MemoryWriter:
             self.on_leaks(int(step), row)
 
     def write_frame(self, run, state) -> None:
+        if not self.keep_frames:
+            return
         value = (np.asarray(state.positions) if self.frame_fn is None
                  else self.frame_fn(run, state))
         self.frames.append((int(state.step), value))
@@ -64,3 +71,10 @@ class MemoryWriter:
     def last(self, name: str):
         """The latest sample of an observable."""
         return self.observables[name][-1][-1]
+
+    def chunk_ends(self, names=None) -> dict[str, list[float]]:
+        """The last sample of each chunk, per observable (all of them, or those of
+        ``names`` that were written): a short series for a long run."""
+        names = self.observables if names is None else names
+        return {name: [float(chunk[-1]) for chunk in self.observables[name]]
+                for name in names if name in self.observables}

@@ -3,6 +3,8 @@
 * :func:`sheet_strains`: the strain of a stretched or sheared sheet (SI S3.1), from the
   affine map fitted to its interior (:func:`affine_fit`, its rotation-free part by
   :func:`biot_strain`) and from the mean positions of its sides.
+* :func:`cylinder_strains`: axial, hoop and cap-to-cap strains of a GV shape in its own
+  principal-axis frame (S74, S75), on the vertex groups of :func:`gv_strain_groups`.
 * :func:`fit_line`, :func:`fit_proportional`: least-squares slopes with standard
   errors (moduli from force-strain or pressure-volume data: S65, S71, S74-S78).
 * :func:`mirror_buckled`: Pogorelov's mirror-buckled shape, a start for the
@@ -19,7 +21,7 @@ from ..geometry import enclosed_volume
 from ..mesh.core import Mesh
 
 __all__ = ["mirror_buckled", "affine_fit", "biot_strain", "fit_line", "fit_proportional",
-           "sheet_strains"]
+           "sheet_strains", "cylinder_strains", "gv_strain_groups"]
 
 
 def mirror_buckled(positions, triangles, axis, volume, centre=None) -> np.ndarray:
@@ -165,3 +167,50 @@ def sheet_strains(mesh: Mesh, positions, *, bulk_margin: float = 0.2) -> dict:
     return {"bulk": biot_strain(grad), "boundary": (span(0, "left", "right"),
                                                    span(1, "bottom", "top")),
             "rotation": rotation, "bulk_vertices": int(bulk.sum())}
+
+
+def gv_strain_groups(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The vertex groups of :func:`cylinder_strains` on a GV mesh (axis z, centred).
+
+    Returns:
+      ``(middle, top, bottom, tips)``: the cylinder vertices of the middle half
+      (``|z| < H_cyl / 4``, away from the cones' end effects), the two cap groups and
+      the two tip vertices (bottom, top).
+    """
+    X = mesh.vertices
+    cyl = np.zeros(mesh.n_vertices, bool)
+    cyl[mesh.groups["cylinder"]] = True
+    half = (X[cyl, 2].max() - X[cyl, 2].min()) / 2.0
+    middle = np.flatnonzero(cyl & (np.abs(X[:, 2]) < half / 2.0))
+    return (middle, np.asarray(mesh.groups["cap_top"]),
+            np.asarray(mesh.groups["cap_bottom"]), np.asarray(mesh.groups["tips"]))
+
+
+def cylinder_strains(reference, vertices, middle, top, bottom, tips) -> dict:
+    """Strains of a GV shape in its own principal-axis frame (rotation-invariant).
+
+    ``eps_zz``: slope - 1 of the axial coordinate of the middle-cylinder vertices vs
+    their rest z (least squares); ``eps_phiphi``: their mean radius ratio - 1 (S74,
+    S75); ``pole``: cap-centroid distance ratio - 1; ``tips``: tip-to-tip distance
+    ratio - 1.
+
+    Args:
+      reference: ``[n, 3]`` rest mesh (axis z, centred).
+      vertices: ``[n, 3]`` unwrapped current vertices.
+      middle, top, bottom: vertex index arrays; tips: the two tip vertices (bottom, top)
+        (:func:`gv_strain_groups`).
+    """
+    x = np.asarray(vertices, float)
+    centre = x.mean(0)
+    _, _, vt = np.linalg.svd(x - centre, full_matrices=False)
+    axis = vt[0] * np.sign(vt[0] @ (x[tips[1]] - x[tips[0]]))
+    z = (x - centre) @ axis
+    radial = np.linalg.norm((x - centre) - z[:, None] * axis, axis=1)
+    X = np.asarray(reference, float)
+    slope = np.polyfit(X[middle, 2], z[middle], 1)[0]
+    r0 = np.hypot(X[middle, 0], X[middle, 1])
+    pole0 = X[top, 2].mean() - X[bottom, 2].mean()
+    return {"eps_zz": float(slope - 1.0),
+            "eps_phiphi": float(np.mean(radial[middle] / r0) - 1.0),
+            "pole": float((z[top].mean() - z[bottom].mean()) / pole0 - 1.0),
+            "tips": float((z[tips[1]] - z[tips[0]]) / (X[tips[1], 2] - X[tips[0], 2]) - 1.0)}

@@ -310,18 +310,18 @@ def _area_term(area, ref, params, load):
     return params.area_penalty * (area - ref.total_area)**2 / (2.0 * ref.total_area)
 
 
-def make_problem(mesh: Mesh, params: MembraneParams | None = None, *,
-                 model: MembraneModel = MembraneModel(), ref: Reference | None = None,
+def make_problem(mesh: Mesh, *, model: MembraneModel = MembraneModel(),
+                 ref: Reference | None = None,
                  fixed: np.ndarray | Mapping | None = None, pin_rigid: str = "all",
                  reference_positions=None, pin_vertices: Sequence[int] | None = None,
                  **reference_kwargs) -> Problem:
     """Set up a quasi-static problem.
 
+    The problem holds no membrane parameters: they come with each
+    :func:`~dpdjax.mechanics.solve.solve`, so one problem serves many parameter sets.
+
     Args:
       mesh: the membrane (its vertices are the stress-free shape unless ``ref`` given).
-      params: unused, and ignored: the force unit of the tolerance comes from the
-        parameters given to :func:`~dpdjax.mechanics.solve.solve`. Kept so that calls
-        ``make_problem(mesh, params, ...)`` still work; to be removed.
       model: which energy terms are on.
       ref: a precomputed reference; default ``reference_geometry(mesh, **reference_kwargs)``.
       fixed: prescribed DOFs, a bool ``[n, 3]`` mask or a :func:`dof_mask` spec.

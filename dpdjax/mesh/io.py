@@ -10,6 +10,7 @@ naming the file. Vertex groups are not part of either format and are not stored.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -30,6 +31,35 @@ def _format_rows(array: np.ndarray, prefix: str = "") -> str:
 def _os_reason(err: OSError) -> str:
     """An OSError's reason without the file name (the caller names the file once)."""
     return err.strerror or type(err).__name__
+
+
+@contextlib.contextmanager
+def _one_line_errors(path: Path, file_format: str):
+    """Turn a reader's failure into one `MeshError` line naming the file."""
+    try:
+        yield
+    except MeshError:  # already names the file (the meshio path)
+        raise
+    except OSError as err:  # str(err) repeats the file name; strerror does not
+        raise MeshError(f"{path}: cannot read: {_os_reason(err)}") from None
+    except (ValueError, IndexError, UnicodeDecodeError) as err:
+        raise MeshError(f"{path}: malformed {file_format} file: {err}") from None
+
+
+def _parse_vertices(rows: list[list[str]]) -> np.ndarray:
+    """Vertex rows ``x y z ...`` (extra columns ignored) -> ``[n, 3]`` float64."""
+    if any(len(row) < 3 for row in rows):
+        raise ValueError("a vertex line has fewer than 3 coordinates")
+    return np.array([[float(v) for v in row[:3]] for row in rows],
+                    dtype=np.float64).reshape(-1, 3)
+
+
+def _parse_triangles(rows: list[list[str]]) -> np.ndarray:
+    """Face rows ``3 i j k`` -> ``[t, 3]`` int64; any other polygon is an error."""
+    if any(int(row[0]) != 3 or len(row) < 4 for row in rows):
+        raise ValueError("only triangle faces ('3 i j k') are supported")
+    return np.array([[int(v) for v in row[1:4]] for row in rows],
+                    dtype=np.int64).reshape(-1, 3)
 
 
 # --------------------------------------------------------------------------- OFF
@@ -54,7 +84,7 @@ def read_off(path: PathLike, name: str | None = None) -> Mesh:
       MeshError: one line naming the file, on a malformed file or an invalid mesh.
     """
     path = Path(path)
-    try:
+    with _one_line_errors(path, "OFF"):
         lines = [ln.split("#", 1)[0].split() for ln in path.read_text().splitlines()]
         tokens = [t for t in lines if t]
         if not tokens or not tokens[0][0].endswith("OFF"):
@@ -64,18 +94,8 @@ def read_off(path: PathLike, name: str | None = None) -> Mesh:
         nv, nf = int(head[0]), int(head[1])
         if len(body) < nv + nf:
             raise ValueError(f"expected {nv} vertex and {nf} face lines, found {len(body)}")
-        vertices = np.array([[float(v) for v in row[:3]] for row in body[:nv]])
-        faces = body[nv:nv + nf]
-        if any(int(row[0]) != 3 or len(row) < 4 for row in faces):
-            raise ValueError("only triangle faces ('3 i j k') are supported")
-        triangles = np.array([[int(v) for v in row[1:4]] for row in faces],
-                             dtype=np.int64).reshape(-1, 3)
-        if vertices.shape != (nv, 3):
-            raise ValueError("a vertex line has fewer than 3 coordinates")
-    except OSError as err:  # str(err) repeats the file name; strerror does not
-        raise MeshError(f"{path}: cannot read: {_os_reason(err)}") from None
-    except (ValueError, IndexError, UnicodeDecodeError) as err:
-        raise MeshError(f"{path}: malformed OFF file: {err}") from None
+        vertices = _parse_vertices(body[:nv])
+        triangles = _parse_triangles(body[nv:nv + nf])
     return _build(path, vertices, triangles, name)
 
 
@@ -109,7 +129,7 @@ def read_ply(path: PathLike, name: str | None = None) -> Mesh:
       MeshError: one line naming the file, on a malformed file or an invalid mesh.
     """
     path = Path(path)
-    try:
+    with _one_line_errors(path, "PLY"):
         raw = path.read_bytes()
         end = raw.find(b"end_header")
         if not raw.startswith(b"ply") or end < 0:
@@ -140,21 +160,11 @@ def read_ply(path: PathLike, name: str | None = None) -> Mesh:
                 names = [p[-1] for p in props]
                 if names[:3] != ["x", "y", "z"]:
                     raise ValueError(f"vertex properties must start with x y z, got {names}")
-                vertices = np.array([[float(v) for v in row[:3]] for row in block])
-                vertices = vertices.reshape(-1, 3)
+                vertices = _parse_vertices(block)
             elif element == "face":
-                if any(int(row[0]) != 3 or len(row) < 4 for row in block):
-                    raise ValueError("only triangle faces are supported")
-                triangles = np.array([[int(v) for v in row[1:4]] for row in block],
-                                     dtype=np.int64).reshape(-1, 3)
+                triangles = _parse_triangles(block)
         if vertices is None or triangles is None:
             raise ValueError("needs a 'vertex' and a 'face' element")
-    except MeshError:  # from the meshio path, already names the file
-        raise
-    except OSError as err:
-        raise MeshError(f"{path}: cannot read: {_os_reason(err)}") from None
-    except (ValueError, IndexError, UnicodeDecodeError) as err:
-        raise MeshError(f"{path}: malformed PLY file: {err}") from None
     return _build(path, vertices, triangles, name)
 
 
