@@ -402,6 +402,7 @@ def equilibrium_run():
     return driver.sim, samples
 
 
+@pytest.mark.slow
 def test_temperature_at_dt_0_01(equilibrium_run):
     _, samples = equilibrium_run
     mean, error = observables.block_average(samples["temperature"])
@@ -442,6 +443,7 @@ def test_msd_grows_and_momentum_stays_zero(equilibrium_run):
     assert np.max(np.abs(samples["momentum"])) < 1e-10
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("builder", ["cells", "jax-md"])
 def test_gradient_of_a_short_run_matches_finite_differences(builder):
     # d<KE after 30 steps>/d(a, gamma) through the compiled chunk (neighbor rebuilds

@@ -48,6 +48,7 @@ def coupled():
     return job, job.start(x, v)
 
 
+@pytest.mark.slow
 def test_restart_is_bit_identical(coupled, tmp_path):
     """float64: 100 steps in one go == 50 steps, checkpoint, restore, 50 steps.
 

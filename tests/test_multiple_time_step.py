@@ -50,6 +50,7 @@ def _with_substeps(system, n, **options):
     return sim, params
 
 
+@pytest.mark.slow
 def test_one_substep_is_the_single_step_scheme(nve):
     """With n = 1 the impulse step (slow and fast groups evaluated apart, the fast force
     carried in the state) is S81-S84 at lambda = 1/2 (each force sees the half-kicked
@@ -95,6 +96,7 @@ def test_ten_substeps_conserve_energy_at_ten_times_the_step(nve):
     assert excursion[(1e-4, 2)] < excursion[(1e-4, 1)], excursion
 
 
+@pytest.mark.slow
 def test_chunks_of_the_impulse_scheme_join_exactly(nve):
     """A run cut into chunks equals one chunk bit for bit (the state carries the total
     force; the slow part is recovered the same way after a cut, a checkpoint or a
@@ -156,6 +158,7 @@ def test_bounds_against_dense_eigenvalues_and_a_two_bead_friction(nve):
     assert stiffness == pytest.approx(np.sqrt(a / dpd.cutoff * inv), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_a_step_above_the_bound_is_refused_in_one_line(tmp_path, capsys):
     """`dpdjax run` at 20x the Table S2 step (level-3 shell: omega_max 6.7e3 / tau, so
     omega dt = 13) stops before the first step with exit 2 and one line that names the

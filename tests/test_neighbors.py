@@ -182,6 +182,7 @@ def test_select_bit_finds_every_set_bit():
         np.testing.assert_array_equal(np.asarray(got), bits)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shell", ["emb", "gv"])
 def test_same_pairs_in_the_coupled_shell_systems(shell):
     # the Table S3 EMB (level-3 icosphere, 11^3 box) and GV (0.8 r_c mesh, 7 x 7 x 17

@@ -52,6 +52,7 @@ def any_report(request):
     return request.getfixturevalue(request.param)
 
 
+@pytest.mark.slow
 def test_walls_impermeable_and_ballistic(any_report):
     run = any_report["runs"][0]
     # Barrier ~330 k_BT at the plane (dpdjax.config): not a single crossing is expected.

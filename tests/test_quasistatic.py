@@ -35,6 +35,7 @@ def sphere_problem():
     return mesh, qs.make_problem(mesh)
 
 
+@pytest.mark.slow
 def test_sparse_hessian_matches_dense_with_tip_axis():
     """Coloured sparse Hessian == jax.hessian, including the dense rows of the cone
     tips (the orthotropic axis follows them, S55). 1e-12 relative: both are exact
@@ -136,6 +137,7 @@ def test_fit_helpers():
     assert (slope, intercept) == (pytest.approx(3.0), pytest.approx(1.0))
 
 
+@pytest.mark.slow
 def test_sheet_moduli_within_two_percent():
     """SI S3.1 (fast variant): E_l, E_t, nu_lt, nu_tl, G within 2 % of the input at
     strains 0.1 % and 1 % (the SI's claim). The model's own nonlinearity is O(strain):
@@ -149,6 +151,7 @@ def test_sheet_moduli_within_two_percent():
     assert res["bulk_vs_boundary_max_difference"] < 1e-3
 
 
+@pytest.mark.slow
 def test_emb_compression_matches_s71_within_three_percent():
     """SI S3.2 (fast variant, level-2 icosphere): dV/V vs dp against S71 with
     R_eff = 3 V0 / A0 within 3 % at small dp (the SI's bar; measured ~0.3 %), and the
@@ -162,6 +165,7 @@ def test_emb_compression_matches_s71_within_three_percent():
     assert abs(printed - 1) > 0.1
 
 
+@pytest.mark.slow
 def test_gv_stretching_gives_e_l():
     """SI S3.3 (fast variant, ~300 vertices): E_l from S74 within 3 % and nu_lt from
     S75 within 8 %. Why not tighter: the coarse cylinder has ~15 vertices around, its
@@ -173,6 +177,7 @@ def test_gv_stretching_gives_e_l():
     assert res["stretching"]["nu_lt"]["max_rel_error"] < 0.08
 
 
+@pytest.mark.slow
 def test_buckling_detected_by_lowest_eigenvalue():
     """SI S3.2 buckling (fast variant, level-2 spheres, R = 3 and 4): the lowest Hessian
     eigenvalue falls with dp and crosses zero; the critical pressure is bracketed
@@ -213,6 +218,7 @@ def penalty_problem():
     return mesh, params, qs.make_problem(mesh, model=PENALTY_MODEL)
 
 
+@pytest.mark.slow
 def test_global_penalty_hessian_is_exact(penalty_problem):
     """Area and volume penalties (dense Hessians) as local sparse + rank two: the
     operator equals jax.hessian of the potential to 1e-12 relative (both exact

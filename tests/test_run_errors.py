@@ -59,6 +59,7 @@ def _error_lines(err: str):
     return [line for line in err.splitlines() if line.strip()]
 
 
+@pytest.mark.slow
 def test_water_blowup_before_the_first_sample_exits_3_with_output(tmp_path, capsys):
     # dt = 0.5 is 50x the stable DPD step: the first chunk explodes. The run must say so
     # (exit 3, one error line naming the step range), not crash in the plot (issue 15:
@@ -122,6 +123,7 @@ def test_reallocation_has_a_physical_ceiling():
         driver.reallocate(state, 200)
 
 
+@pytest.mark.slow
 def test_restart_runs_up_to_the_total_steps(tmp_path, capsys):
     # run.steps is the total: 100 steps (--steps), then a restart without --steps runs
     # the remaining 100 and ends at step 200; a second restart has nothing to do

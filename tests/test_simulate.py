@@ -70,6 +70,7 @@ def _with(params, *, area_modulus=None, a_ww=None, gamma_ws=None, ramp_end=None,
     return out
 
 
+@pytest.mark.slow
 def test_new_parameter_values_reuse_the_compiled_chunk(small):
     """Every number is a leaf: K_a, a_ww, gamma_ws, the ramp's end and dt changed between
     runs compile nothing new (counted by jax.monitoring's backend-compile events)."""
@@ -91,7 +92,8 @@ def test_new_parameter_values_reuse_the_compiled_chunk(small):
     assert not np.array_equal(a.positions, b.positions)
 
 
-@pytest.mark.parametrize("batching", ["vmap", pytest.param("map", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("batching", ["vmap", "map"])
 def test_replicas_equal_runs_one_by_one_bit_for_bit(small, batching):
     """Two replicas with their own seed and K_a, vmapped (or mapped, the CPU's choice)
     with one list capacity, equal
@@ -192,6 +194,7 @@ def test_replicas_sharded_over_four_cpu_devices_equal_single_device_runs(tmp_pat
     assert not np.array_equal(alone[0], alone[1])          # the seeds differ
 
 
+@pytest.mark.slow
 def test_rollout_gradient_same_with_checkpoints_and_finite_at_zero_friction(small):
     """``jax.checkpoint`` changes the memory of the backward pass, not the values; and
     the gradient with respect to the whole friction table and k_BT is finite although the
@@ -282,6 +285,7 @@ def test_gradient_through_a_1000_step_coupled_run_matches_central_differences():
     assert np.all(np.abs(np.asarray(grad)) > 0)
 
 
+@pytest.mark.slow
 def test_cli_replicas_write_one_output_per_replica(tmp_path):
     """``dpdjax run CONFIG --replicas 2``: two output sets from one start, different
     noise seeds (different trajectories), each a complete file; an ensemble restart is

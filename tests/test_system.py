@@ -178,6 +178,7 @@ def test_config_records_and_replace_run():
         config.replace_run(bogus=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("text", [EMB, GV], ids=["emb", "gv"])
 def test_short_coupled_run(text):
     from dpdjax.io import MemoryWriter
@@ -280,6 +281,7 @@ def test_gas_count_calibration_gives_the_bulk_density():
     assert abs(check["core_density_measured"] - 3.0) < 0.1, check
 
 
+@pytest.mark.slow
 def test_restart_build_takes_the_checkpoints_gas_count():
     from dpdjax.system import build_for_checkpoint
 
