@@ -16,9 +16,9 @@ Two ways to get the gradient of a loss with respect to the parameters theta:
 * **Dynamic (differentiating the integrator).** :func:`checkpointed_rollout` runs
   ``n_steps`` of any step function under ``lax.scan`` with ``jax.checkpoint`` on
   chunks, so reverse-mode memory grows like ``sqrt(n_steps)`` instead of ``n_steps``.
-  The simulator's form of the same scheme, over its compiled chunks and with their
-  reports, is `dpdjax.simulate.rollout`. On the chaotic coupled run (shell in DPD water)
-  the trajectory derivative diverges; `dpdjax.fit_cases.DynamicShellCase` differentiates
+  It and the simulator's form over its compiled chunks and with their reports
+  (`dpdjax.simulate.rollout`) share `dpdjax.checkpointed.checkpointed_scan`. On the
+  chaotic coupled run (shell in DPD water) the trajectory derivative diverges; `dpdjax.fit_cases.DynamicShellCase` differentiates
   the time average by the fluctuation formula instead.
 
 The optimiser is scipy's L-BFGS-B (:func:`minimize`), optionally in log space for
@@ -40,6 +40,8 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
 import scipy.sparse.linalg
+
+from dpdjax.checkpointed import checkpointed_scan
 
 __all__ = ["equilibrium_gradient", "make_equilibrium_gradient", "checkpointed_rollout", "FitResult", "minimize",
            "DENSE_HESSIAN_LIMIT", "ADJOINT_RTOL"]
@@ -144,9 +146,7 @@ def checkpointed_rollout(step_fn: Callable, carry, n_steps: int, chunk: int | No
 
     if chunk == n_steps:
         return run_chunk(carry)
-    run_chunk = jax.checkpoint(run_chunk)
-    return jax.lax.scan(lambda c, _: (run_chunk(c), None), carry, None,
-                        length=n_steps // chunk)[0]
+    return checkpointed_scan(lambda c: (run_chunk(c), None), carry, n_steps // chunk)[0]
 
 
 @dataclasses.dataclass
