@@ -322,6 +322,7 @@ def _with_a(params, a):
     return dataclasses.replace(params, conservative=jnp.full_like(params.conservative, a))
 
 
+@pytest.mark.slow
 def test_pressure_schedule_switches_parameters_at_the_exact_step():
     # Params.pressure (the per-step a_ww protocol): a "step" schedule from a = 25 to 40 at
     # step 60 inside a 100-step chunk must equal 59 steps at a = 25, then 41 steps at
@@ -419,6 +420,7 @@ def test_temperature_at_dt_0_01(equilibrium_run):
     assert abs(mean - 1.0084) < 0.01, (mean, error)
 
 
+@pytest.mark.slow
 def test_pressure_matches_published_equation_of_state(equilibrium_run):
     _, samples = equilibrium_run
     total = sum(samples[f"pressure_{k}"] for k in

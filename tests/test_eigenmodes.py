@@ -78,6 +78,7 @@ def test_gv_circumferential_modes_are_softer():
     assert first_axial is None or first_axial > 0
 
 
+@pytest.mark.slow
 def test_eigenmodes_experiment_quick(tmp_path):
     spec = importlib.util.spec_from_file_location("eig", EXPERIMENTS / "eigenmodes.py")
     module = importlib.util.module_from_spec(spec)

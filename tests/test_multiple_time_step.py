@@ -121,6 +121,7 @@ def test_substeps_config():
     assert config.run.substeps == 10
 
 
+@pytest.mark.slow
 def test_bounds_against_dense_eigenvalues_and_a_two_bead_friction(nve):
     """The shell's omega_max by Lanczos on Hessian-vector products equals the dense
     eigenvalue of M^-1/2 H M^-1/2 (162 vertices) to 1e-6 (the Lanczos tolerance is

@@ -83,6 +83,7 @@ def test_same_pairs_on_equilibrated_water(equilibrated_water):
 
 
 # jax-md's own small-box path (no cell list) scatters int64 into int32 under x64
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:scatter inputs have incompatible types")
 def test_same_pairs_on_uniform_random_boxes_small_to_large():
     rng = np.random.default_rng(3)
@@ -94,6 +95,7 @@ def test_same_pairs_on_uniform_random_boxes_small_to_large():
         _assert_same_pairs(rng.uniform(0, box, (n, 3)), box)
 
 
+@pytest.mark.slow
 def test_same_pairs_with_a_density_spike_that_overflows_the_cells():
     # A cluster of 60 beads in one r_c^3 cell over rho = 3 water: the cell capacity is
     # set by the cluster at allocation; a list allocated on the uniform water overflows
@@ -110,6 +112,7 @@ def test_same_pairs_with_a_density_spike_that_overflows_the_cells():
     _assert_same_pairs(clustered, box)
 
 
+@pytest.mark.slow
 def test_wall_beads_search_the_fluid_but_not_each_other():
     # a dense sheet of "wall" beads (spacing 0.3, like a shell's vertices) in water: all
     # wall-fluid and fluid-fluid pairs, no wall-wall pair, and a cell capacity set by the
@@ -169,6 +172,7 @@ def test_rebuild_follows_the_half_skin_rule():
                           edge)
 
 
+@pytest.mark.slow
 def test_select_bit_finds_every_set_bit():
     rng = np.random.default_rng(8)
     words = rng.integers(0, 2**32, 2000, dtype=np.uint64).astype(np.uint32)

@@ -62,6 +62,7 @@ def test_walls_impermeable_and_ballistic(any_report):
     assert run["wall_z_drift_max"] < 1e-4
 
 
+@pytest.mark.slow
 def test_water_temperature(any_report):
     run = any_report["runs"][0]
     # dt = 0.01 heats pure DPD water by ~1 % (experiments/dpd_validation.py) and the
@@ -72,6 +73,7 @@ def test_water_temperature(any_report):
     assert abs(run["temperature_yz"] - 1.0) < 0.10
 
 
+@pytest.mark.slow
 def test_defaults_give_no_slip(default_report):
     run = default_report["runs"][0]
     assert default_report["spec"].kernel_power_ws == 0.25 and run["gamma_ws"] == 50.0
@@ -85,6 +87,7 @@ def test_defaults_give_no_slip(default_report):
     assert abs(b) < 0.5, (b, error)
 
 
+@pytest.mark.slow
 def test_earlier_parameters_are_far_from_no_slip(earlier_report):
     run = earlier_report["runs"][0]
     width = earlier_report["setup"].width

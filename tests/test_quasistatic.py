@@ -255,6 +255,7 @@ def test_global_penalty_hessian_is_exact(penalty_problem):
         assert qs.negative_eigenvalue_count(hess, shift) == np.sum(eigenvalues < shift)
 
 
+@pytest.mark.slow
 def test_newton_converges_with_global_penalties(penalty_problem, sphere_problem):
     """Newton with the rank-two update converges (rtol 1e-9) in a few steps. And the
     volume penalty acts as a pressure: with k_A = 0 the equilibrium under dp is that of
