@@ -1,6 +1,7 @@
 """Eigenmodes by autodiff Hessian (dpdjax.eigenmodes)."""
 
 import importlib.util
+import json
 import pathlib
 
 import numpy as np
@@ -87,4 +88,7 @@ def test_eigenmodes_experiment_quick(tmp_path):
     assert res["emb"]["rigid_ratio"] < em.RIGID_TOLERANCE
     assert res["gv"]["rigid_ratio"] < em.RIGID_TOLERANCE
     assert res["gv"]["circumferential_softer"]
-    assert (tmp_path / "eigenmodes.json").exists()
+    # the JSON holds the numbers the run returned (round trip through the file)
+    saved = json.loads((tmp_path / "eigenmodes.json").read_text())
+    assert saved["emb"]["rigid_ratio"] == res["emb"]["rigid_ratio"]
+    assert saved["gv"]["circumferential_softer"] == res["gv"]["circumferential_softer"]

@@ -1,6 +1,7 @@
 """Inverse fitting (dpdjax.fit, dpdjax.fit_cases): gradients and recovery of known values."""
 
 import functools
+import json
 import math
 import pathlib
 
@@ -186,7 +187,9 @@ def test_minimize_rejects_bad_bounds_and_keeps_best_on_nan(tmp_path):
                           checkpoint_path=tmp_path / "best.json")
     assert not result.converged and "nan" in result.message.lower()
     assert result.params["a"] <= 2.0 and math.isfinite(result.loss)
-    assert (tmp_path / "best.json").exists()
+    # the checkpoint holds the best finite point, the one the result returns
+    best = json.loads((tmp_path / "best.json").read_text())
+    assert best["best_loss"] == result.loss and best["params"]["a"] == result.params["a"]
 
 
 @pytest.mark.parametrize("text, message", [

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from dpdjax import mesh as meshlib
 from dpdjax.config import ConfigError, parse_config
-from dpdjax.geometry import spanning_tree, unwrap
+from dpdjax.geometry import minimum_image, spanning_tree, unwrap
 from dpdjax.system import build_for_checkpoint, build_system
 
 EMB = """
@@ -220,7 +220,7 @@ def _conservative_energy_per_fluid_bead(system, positions):
     x = np.mod(np.asarray(positions), box)
     pairs = cKDTree(x, boxsize=box).query_pairs(1.0, output_type="ndarray")
     d = x[pairs[:, 0]] - x[pairs[:, 1]]
-    r = np.linalg.norm(d - box * np.round(d / box), axis=1)
+    r = np.linalg.norm(minimum_image(d, box), axis=1)
     a = np.asarray(system.params.conservative)[system.species[pairs[:, 0]],
                                                system.species[pairs[:, 1]]]
     fluid = np.sum(system.species != system.species_id("shell"))

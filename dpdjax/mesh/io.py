@@ -71,18 +71,9 @@ def write_off(path: PathLike, mesh: Mesh) -> None:
 
 
 def read_off(path: PathLike, name: str | None = None) -> Mesh:
-    """Read an ASCII OFF file of triangles.
-
-    Args:
-      path: file to read; ``#`` starts a comment.
-      name: mesh name (default: the file stem).
-
-    Returns:
-      Mesh built from the file (topology validated).
-
-    Raises:
-      MeshError: one line naming the file, on a malformed file or an invalid mesh.
-    """
+    """The `Mesh` of an ASCII OFF file of triangles (``#`` starts a comment), named
+    ``name`` or the file stem, its topology validated; a malformed file or an invalid
+    mesh raises one `MeshError` line naming the file."""
     path = Path(path)
     with _one_line_errors(path, "OFF"):
         lines = [ln.split("#", 1)[0].split() for ln in path.read_text().splitlines()]
@@ -116,17 +107,8 @@ def read_ply(path: PathLike, name: str | None = None) -> Mesh:
     """Read a PLY file of triangles (ASCII parsed here, binary through meshio).
 
     ASCII files need a ``vertex`` element whose first three properties are x, y, z and a
-    ``face`` element with one list property; other elements are skipped.
-
-    Args:
-      path: file to read.
-      name: mesh name (default: the file stem).
-
-    Returns:
-      Mesh built from the file (topology validated).
-
-    Raises:
-      MeshError: one line naming the file, on a malformed file or an invalid mesh.
+    ``face`` element with one list property; other elements are skipped. Name, validation
+    and errors as in `read_off`.
     """
     path = Path(path)
     with _one_line_errors(path, "PLY"):
