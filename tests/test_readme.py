@@ -1,7 +1,9 @@
-"""The README's Python examples run as written (a stale README is a bug)."""
+"""The Python examples of the README and the docs pages run as written (a stale example is a bug)."""
 
 import pathlib
 import re
+
+import pytest
 
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
@@ -22,3 +24,18 @@ def test_ci_runs_the_readme_test_command_verbatim():
     assert len(test_command) == 1
     ci = (README.parent / ".ci" / "run").read_text()
     assert test_command[0].strip() in ci
+
+
+@pytest.mark.parametrize("page", [
+    "membrane.md",
+    pytest.param("coupled.md", marks=pytest.mark.slow),   # a gradient through a coupled run, ~30 s
+])
+def test_docs_python_blocks_run(page, tmp_path, monkeypatch):
+    """The python examples of the docs pages run as written, like the README's."""
+    path = README.parent / "docs" / page
+    blocks = re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+    assert blocks, f"{page} has no python example"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "out").mkdir()
+    for block in blocks:
+        exec(compile(block, str(path), "exec"), {})
