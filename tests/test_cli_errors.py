@@ -188,6 +188,20 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"dpdjax {importlib.metadata.version('dpdjax')}"
 
 
+
+def test_python_dash_m_runs_the_same_command_line():
+    # `python -m dpdjax` is the `dpdjax` script: same version line, same exit code 2 and
+    # one-line error for a missing config.
+    done = subprocess.run([sys.executable, "-m", "dpdjax", "--version"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0
+    assert done.stdout.strip() == f"dpdjax {importlib.metadata.version('dpdjax')}"
+    bad = subprocess.run([sys.executable, "-m", "dpdjax", "run", "no/such.toml"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.startswith("error: ")
+    assert len(bad.stderr.strip().splitlines()) == 1
+
+
 def test_help_lists_exit_codes_and_every_argument_has_help():
     # The exit codes are those of run.py's docstring (plus the pipe code); an argument
     # without help shows up in --help as a bare name, which is what issue 15 forbids.
