@@ -398,7 +398,7 @@ def gv_stretching(base: Config, plan: Plan, strains=GV_STRAINS, log=print) -> di
         row["eps_zz_drift_sigma"] = _halves_drift(frames["eps_zz"][keep])
         levels.append(row)
     # quasi-static, same mesh and forces: the cap shares of `qs.axial_cap_forces` (as
-    # gv_mechanics.py), the least-norm correction of the tweezers' equal shares that puts
+    # dpdjax.mechanics.gv), the least-norm correction of the tweezers' equal shares that puts
     # each cap's force centre on the axis (a free shell cannot balance the couple that
     # equal shares make on a mesh whose caps are not exactly symmetric; in the fluid it
     # only turns the GV, slowly)
@@ -419,7 +419,7 @@ def gv_stretching(base: Config, plan: Plan, strains=GV_STRAINS, log=print) -> di
     # per level: the change from the F = 0 level (the fluctuating GV in water is not at
     # its rest shape at F = 0) against the quasi-static strain at the same force; the
     # secant E_l = sigma / d eps_zz (S74) and nu_lt = -d eps_phiphi / d eps_zz (S75), as
-    # gv_mechanics.py computes them per force
+    # dpdjax.mechanics.gv computes them per force
     rest = levels[0]
     for row, q in zip(levels[1:], qs_rows):
         for key, qkey in (("eps_zz", "eps_zz"), ("eps_phiphi", "eps_phiphi"),

@@ -20,6 +20,9 @@ are those of the scaled shell; the unscaled (physical) shell's are
 A free shell has six rigid-body modes (three translations, three rotations) at
 omega = 0; at the stress-free state ``K`` annihilates them exactly, so their computed
 eigenvalues are round-off: :data:`RIGID_TOLERANCE` relative to the first elastic one.
+
+:func:`shell_modes` runs both Table S3 shells (:func:`emb_modes`, :func:`gv_modes`)
+and classifies the GV's modes (circumferential bending the softer, SI S1 after S32).
 """
 
 from __future__ import annotations
@@ -37,9 +40,12 @@ from .mesh.core import Mesh
 from .geometry import vertex_area_shares
 from .mechanics.linalg import (hessian_products, lowest_eigenpairs, membrane_pattern,
                                rigid_body_modes, sparse_hessian)
-from .units import UnitSet
+from .mechanics import shells
+from .mesh import gas_vesicle, icosphere
+from .units import EMB_UNITS, GV_UNITS, UnitSet, emb_parameters, gv_parameters
 
 __all__ = ["Modes", "lumped_mass", "stiffness", "eigenmodes", "classify_cylinder_modes",
+           "rigid_overlap", "emb_modes", "gv_modes", "describe", "shell_modes",
            "RIGID_TOLERANCE", "DENSE_LIMIT"]
 
 RIGID_TOLERANCE = 1e-8
@@ -195,3 +201,79 @@ def classify_cylinder_modes(mesh: Mesh, shapes, cylinder: np.ndarray,
         out.append({"n": n_dom, "fraction_n_ge_2": frac, "axial_fraction": axial_fraction,
                     "radial_fraction": radial / total, "kind": kind})
     return out
+
+
+# --------------------------------------------------------------------------- Table S3 shells
+def emb_modes(level: int, k: int) -> tuple[Mesh, Modes]:
+    """The ``k`` lowest modes of the free Table S3 EMB (EMB unit set, R_0 = 4 r_c) on a
+    level-``level`` icosphere."""
+    table = emb_parameters()
+    mesh = icosphere(table["radius"].model, level)
+    modes = eigenmodes(mesh, shells.emb_params(), shell_density=table["shell_density"].model,
+                       thickness=table["thickness"].model, k=k, units=EMB_UNITS)
+    return mesh, modes
+
+
+def gv_modes(edge_length: float, k: int) -> tuple[Mesh, Modes]:
+    """The ``k`` lowest modes of the free Table S3 GV (GV unit set, orthotropic S14 +
+    S33) meshed at ``edge_length``."""
+    table = gv_parameters()
+    geo = shells.gv_geometry()
+    mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"],
+                       edge_length=edge_length)
+    modes = eigenmodes(mesh, shells.gv_params(), MembraneModel(elasticity="orthotropic"),
+                       shell_density=table["shell_density"].model,
+                       thickness=table["thickness"].model, k=k, units=GV_UNITS)
+    return mesh, modes
+
+
+def describe(modes: Modes, n_show: int) -> list[dict]:
+    """omega^2 and the frequencies (1/tau, Hz scaled and physical) of the first modes."""
+    return [{"index": i, "omega2": float(modes.omega2[i]),
+             "f_model_per_tau": float(modes.frequency_model[i]),
+             "f_Hz_scaled": float(modes.frequency_si[i]),
+             "f_Hz_physical": float(modes.frequency_physical[i])} for i in range(n_show)]
+
+
+def shell_modes(emb_level: int, gv_edge: float, k: int) -> tuple[dict, dict]:
+    """The lowest modes of both Table S3 shells, and whether the GV's circumferential
+    bending is the softer (SI S1, after S32: E_t < E_l).
+
+    Each GV mode is classified (:func:`classify_cylinder_modes`) as circumferential
+    (cross-section deforms, azimuthal harmonic n >= 2) or axial (n = 0, 1 or mostly
+    u_z); the six rigid ones are checked against :data:`RIGID_TOLERANCE`.
+
+    Returns:
+      ``(summary, data)``: ``summary`` JSON-able (``{"emb": ..., "gv": ...,
+      "tolerance_rigid"}``); ``data`` the meshes, modes and GV kinds
+      (``{"emb": (mesh, modes), "gv": (mesh, modes), "gv_kinds": [...]}``).
+    """
+    mesh_e, modes_e = emb_modes(emb_level, k)
+    res = {"emb": {"vertices": mesh_e.n_vertices, "method": modes_e.method,
+                   "rigid_ratio": modes_e.rigid_ratio,
+                   "rigid_outside_span": rigid_overlap(mesh_e, modes_e),
+                   "shell_mass": float(modes_e.mass.sum()), "modes": describe(modes_e, k)}}
+    mesh_g, modes_g = gv_modes(gv_edge, k)
+    cylinder = np.zeros(mesh_g.n_vertices, dtype=bool)
+    cylinder[mesh_g.groups["cylinder"]] = True
+    kinds = classify_cylinder_modes(mesh_g, modes_g.shapes, cylinder)
+    elastic = list(range(6, k))
+    circ = [i for i in elastic if kinds[i]["kind"] == "circumferential"]
+    axial = [i for i in elastic if kinds[i]["kind"] == "axial"]
+
+    def lowest(indices):
+        return None if not indices else {
+            "index": indices[0], "f_model": float(modes_g.frequency_model[indices[0]]),
+            "n": kinds[indices[0]]["n"]}
+
+    res["gv"] = {"vertices": mesh_g.n_vertices, "method": modes_g.method,
+                 "rigid_ratio": modes_g.rigid_ratio,
+                 "rigid_outside_span": rigid_overlap(mesh_g, modes_g),
+                 "shell_mass": float(modes_g.mass.sum()),
+                 "modes": [{**d, **kinds[d["index"]]} for d in describe(modes_g, k)],
+                 "lowest_circumferential": lowest(circ), "lowest_axial": lowest(axial),
+                 # no axial mode among the k lowest: all axial ones are stiffer still
+                 "circumferential_softer": bool(circ and (not axial or circ[0] < axial[0])),
+                 "elastic_modes_computed": len(elastic), "circumferential_count": len(circ)}
+    res["tolerance_rigid"] = RIGID_TOLERANCE
+    return res, {"emb": (mesh_e, modes_e), "gv": (mesh_g, modes_g), "gv_kinds": kinds}

@@ -12,7 +12,7 @@ ready for `dpdjax.fit.minimize`; ``measure(values)`` gives the measured quantiti
   S9 sheet, to fit the nonlinear a3, a4 (equibiaxial strain has beta = 0, so the curve
   probes K_a, a3, a4 only).
 * `GasVesicleCase` (S3.3): stretch a GV along its axis (S74) and twist its ends by
-  +-theta/2 (Fig. S7), measuring E_l and G as ``experiments/gv_mechanics.py`` does.
+  +-theta/2 (Fig. S7), measuring E_l and G as `dpdjax.mechanics.gv` does.
 
   These three are quasi-static: each experiment is an equilibrium of `dpdjax.quasistatic`
   and its gradient is the adjoint of that equilibrium
@@ -285,7 +285,7 @@ class NonlinearSheetCase(_EquilibriumCase):
 class GasVesicleCase(_EquilibriumCase):
     """Measure E_l (axial stretching, S74) and G (torsion, Fig. S7) of a discrete GV.
 
-    The same measurements as ``experiments/gv_mechanics.py``, written in jnp so the
+    The same measurements as `dpdjax.mechanics.gv`, written in jnp so the
     adjoint can differentiate them:
 
     * stretching: total force F = strain x E_l(target) x 2 pi R_0 along +-z on the two

@@ -1,8 +1,8 @@
 """Vibration eigenmodes of the EMB and GV shells (autodiff Hessian, lumped shell mass).
 
 Lowest modes of the free Table S3 shells at their stress-free state
-(dpdjax.eigenmodes): frequencies in model units (1/tau) and in Hz for the scaled
-shell (the unit set's tau) and the unscaled one (/ sqrt(f_scale)); the six rigid-body
+(dpdjax.eigenmodes.shell_modes): frequencies in model units (1/tau) and in Hz for the
+scaled shell (the unit set's tau) and the unscaled one (/ sqrt(f_scale)); the six rigid-body
 modes at zero; for the GV, each mode classified as circumferential (cross-section
 deforms, azimuthal harmonic n >= 2) or axial (n = 0, 1 or mostly u_z): the SI (S1,
 after S32) states circumferential bending is softer, since E_t < E_l.
@@ -24,80 +24,19 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from dpdjax import eigenmodes as em, units  # noqa: E402
-from dpdjax.membrane import MembraneModel, MembraneParams  # noqa: E402
-from dpdjax.mesh import gas_vesicle, icosphere  # noqa: E402
-
-
-def emb(level: int, k: int) -> tuple:
-    t = units.emb_parameters()
-    params = MembraneParams(area_modulus=t["area_modulus"].model,
-                            shear_modulus=t["shear_modulus"].model, bending=t["bending"].model)
-    mesh = icosphere(t["radius"].model, level)
-    modes = em.eigenmodes(mesh, params, shell_density=t["shell_density"].model,
-                          thickness=t["thickness"].model, k=k, units=units.EMB_UNITS)
-    return mesh, modes
-
-
-def gv(edge: float, k: int, isotropic: bool = False) -> tuple:
-    t = units.gv_parameters()
-    params = MembraneParams(
-        area_modulus=t["area_modulus"].model, shear_modulus=t["shear_modulus"].model,
-        longitudinal_shear=t["longitudinal_shear"].model,
-        anisotropic_stiffness=t["anisotropic_stiffness"].model, bending=t["bending"].model)
-    mesh = gas_vesicle(t["diameter"].model, t["height"].model, t["cone_height"].model,
-                       edge_length=edge)
-    modes = em.eigenmodes(mesh, params, MembraneModel(elasticity="orthotropic"),
-                          shell_density=t["shell_density"].model,
-                          thickness=t["thickness"].model, k=k, units=units.GV_UNITS)
-    return mesh, modes
-
-
-def _describe(modes, n_show):
-    return [{"index": i, "omega2": float(modes.omega2[i]),
-             "f_model_per_tau": float(modes.frequency_model[i]),
-             "f_Hz_scaled": float(modes.frequency_si[i]),
-             "f_Hz_physical": float(modes.frequency_physical[i])} for i in range(n_show)]
+from dpdjax import eigenmodes as em  # noqa: E402
 
 
 def run(quick: bool = False, out_dir="out/eigenmodes", plot: bool = True) -> dict:
     t0 = time.time()
-    k = 16 if quick else 30
-    res = {"quick": quick}
-    mesh_e, modes_e = emb(2 if quick else 4, k)
-    res["emb"] = {"vertices": mesh_e.n_vertices, "method": modes_e.method,
-                  "rigid_ratio": modes_e.rigid_ratio,
-                  "rigid_outside_span": em.rigid_overlap(mesh_e, modes_e),
-                  "shell_mass": float(modes_e.mass.sum()), "modes": _describe(modes_e, k)}
-    mesh_g, modes_g = gv(0.8 if quick else 0.4, k)
-    cylinder = np.zeros(mesh_g.n_vertices, dtype=bool)
-    cylinder[mesh_g.groups["cylinder"]] = True
-    kinds = em.classify_cylinder_modes(mesh_g, modes_g.shapes, cylinder)
-    elastic = list(range(6, k))
-    circ = [i for i in elastic if kinds[i]["kind"] == "circumferential"]
-    axial = [i for i in elastic if kinds[i]["kind"] == "axial"]
-    res["gv"] = {"vertices": mesh_g.n_vertices, "method": modes_g.method,
-                 "rigid_ratio": modes_g.rigid_ratio,
-                 "rigid_outside_span": em.rigid_overlap(mesh_g, modes_g),
-                 "shell_mass": float(modes_g.mass.sum()),
-                 "modes": [{**d, **kinds[d["index"]]} for d in _describe(modes_g, k)],
-                 "lowest_circumferential": None if not circ else {
-                     "index": circ[0], "f_model": float(modes_g.frequency_model[circ[0]]),
-                     "n": kinds[circ[0]]["n"]},
-                 "lowest_axial": None if not axial else {
-                     "index": axial[0], "f_model": float(modes_g.frequency_model[axial[0]]),
-                     "n": kinds[axial[0]]["n"]},
-                 # no axial mode among the k lowest: all axial ones are stiffer still
-                 "circumferential_softer": bool(circ and (not axial or circ[0] < axial[0])),
-                 "elastic_modes_computed": len(elastic), "circumferential_count": len(circ)}
-    res["tolerance_rigid"] = em.RIGID_TOLERANCE
-    res["seconds"] = time.time() - t0
+    res, data = em.shell_modes(2 if quick else 4, 0.8 if quick else 0.4, 16 if quick else 30)
+    res = {"quick": quick, **res, "seconds": time.time() - t0}
     if out_dir is not None:
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "eigenmodes.json").write_text(json.dumps(res, indent=1))
         if plot:
-            _plot(out, mesh_e, modes_e, mesh_g, modes_g, kinds)
+            _plot(out, *data["emb"], *data["gv"], data["gv_kinds"])
     return res
 
 

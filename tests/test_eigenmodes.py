@@ -1,27 +1,17 @@
 """Eigenmodes by autodiff Hessian (dpdjax.eigenmodes)."""
 
-import importlib.util
 import json
-import pathlib
 
 import numpy as np
 import pytest
 
 from dpdjax import eigenmodes as em, units
-from dpdjax.membrane import MembraneModel, MembraneParams
+from dpdjax.mechanics.shells import emb_params, gv_params
+from dpdjax.membrane import MembraneModel
 from dpdjax.mesh import gas_vesicle, icosphere
 
-EXPERIMENTS = pathlib.Path(__file__).resolve().parents[1] / "experiments"
-TABLE_EMB = units.emb_parameters()
-TABLE_GV = units.gv_parameters()
-EMB = MembraneParams(area_modulus=TABLE_EMB["area_modulus"].model,
-                     shear_modulus=TABLE_EMB["shear_modulus"].model,
-                     bending=TABLE_EMB["bending"].model)
-GV = MembraneParams(area_modulus=TABLE_GV["area_modulus"].model,
-                    shear_modulus=TABLE_GV["shear_modulus"].model,
-                    longitudinal_shear=TABLE_GV["longitudinal_shear"].model,
-                    anisotropic_stiffness=TABLE_GV["anisotropic_stiffness"].model,
-                    bending=TABLE_GV["bending"].model)
+EMB = emb_params()
+GV = gv_params()
 
 
 @pytest.fixture(scope="module")
@@ -80,15 +70,11 @@ def test_gv_circumferential_modes_are_softer():
 
 
 @pytest.mark.slow
-def test_eigenmodes_experiment_quick(tmp_path):
-    spec = importlib.util.spec_from_file_location("eig", EXPERIMENTS / "eigenmodes.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    res = module.run(quick=True, out_dir=tmp_path, plot=False)
+def test_shell_modes_quick():
+    """Both Table S3 shells at the sizes of experiments/eigenmodes.py --quick."""
+    res, _ = em.shell_modes(emb_level=2, gv_edge=0.8, k=16)
     assert res["emb"]["rigid_ratio"] < em.RIGID_TOLERANCE
     assert res["gv"]["rigid_ratio"] < em.RIGID_TOLERANCE
     assert res["gv"]["circumferential_softer"]
-    # the JSON holds the numbers the run returned (round trip through the file)
-    saved = json.loads((tmp_path / "eigenmodes.json").read_text())
-    assert saved["emb"]["rigid_ratio"] == res["emb"]["rigid_ratio"]
-    assert saved["gv"]["circumferential_softer"] == res["gv"]["circumferential_softer"]
+    # the summary the experiment writes is plain JSON (a non-JSON value raises here)
+    assert json.loads(json.dumps(res)) == res

@@ -1,11 +1,9 @@
-"""Quasi-static solver (dpdjax.quasistatic) and the fast variants of the S3 experiments.
+"""Quasi-static solver (dpdjax.quasistatic) and the fast variants of the S3 measurements
+(dpdjax.mechanics.sheet, .emb, .gv: the experiments' --quick sizes).
 
 Tolerances say why they are what they are. Problems are built once per module where
 possible: each new Problem costs ~8 s of jit compilation on CPU.
 """
-
-import importlib.util
-import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -13,18 +11,11 @@ import numpy as np
 import pytest
 
 from dpdjax import quasistatic as qs
+from dpdjax.mechanics import emb, gv
+from dpdjax.mechanics.sheet import moduli
+from dpdjax.mechanics.shells import gv_params
 from dpdjax.membrane import MembraneModel, MembraneParams, membrane_energy
 from dpdjax.mesh import gas_vesicle, icosphere, sheet
-
-EXPERIMENTS = pathlib.Path(__file__).resolve().parents[1] / "experiments"
-
-
-def _experiment(name):
-    spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 EMB = MembraneParams(area_modulus=4.42e5, shear_modulus=1.47e5, bending=204.3)
 
@@ -143,7 +134,7 @@ def test_sheet_moduli_within_two_percent():
     strains 0.1 % and 1 % (the SI's claim). The model's own nonlinearity is O(strain):
     ~1 % at 1 % strain, so 2 % is the real bar, not a loose one. At 0.1 % strain the
     error is O(1e-3): checked at 0.5 %."""
-    res = _experiment("sheet_stretch").run(quick=True, out_dir=None)
+    res, _, _ = moduli((10.0, 5.0), 0.5, [1e-3, 1e-2])
     for key in ("E_l", "E_t", "nu_lt", "nu_tl", "G"):
         assert res["measured"][key]["max_rel_error"] < 0.02, key
         assert res["measured"][key]["small_strain_rel_error"] < 0.005, key
@@ -157,8 +148,8 @@ def test_emb_compression_matches_s71_within_three_percent():
     R_eff = 3 V0 / A0 within 3 % at small dp (the SI's bar; measured ~0.3 %), and the
     orthotropic sphere against the membrane result (3/2)(eps_l + eps_t) within 3 %,
     while S72 as printed is off by >10 % (it is the cylinder formula)."""
-    res = _experiment("emb_mechanics").run(quick=True, out_dir=None, parts=("compress",))
-    iso, ortho = res["compression"]["isotropic"], res["compression"]["orthotropic"]
+    res = emb.compression(2, [0.1, 1.0])
+    iso, ortho = res["isotropic"], res["orthotropic"]
     assert abs(iso["small_dp_rel_error"]) < 0.03 and abs(iso["slope_rel_error"]) < 0.03
     assert abs(ortho["small_dp_rel_error"]) < 0.03
     printed = ortho["theory"]["S72_printed"] / ortho["theory"]["membrane"]
@@ -172,9 +163,9 @@ def test_gv_stretching_gives_e_l():
     polygonal cross-section and the cone junctions ~2 r_c from the measured middle
     cost ~1 % on E_l and ~4 % on nu_lt (the hoop strain is the smaller, noisier one);
     the default mesh (edge 0.4) does better (see experiments/gv_mechanics.py)."""
-    res = _experiment("gv_mechanics").run(quick=True, out_dir=None, parts=("stretch",))
-    assert res["stretching"]["E_l"]["max_rel_error"] < 0.03
-    assert res["stretching"]["nu_lt"]["max_rel_error"] < 0.08
+    res = gv.stretching(gv.gv_mesh(0.8), gv_params(), [1e-3, 1e-2])
+    assert res["E_l"]["max_rel_error"] < 0.03
+    assert res["nu_lt"]["max_rel_error"] < 0.08
 
 
 @pytest.mark.slow
@@ -184,21 +175,22 @@ def test_buckling_detected_by_lowest_eigenvalue():
     (bisection) and of the order of the classical S73 value. The coarse mesh (edge ~0.8
     r_c against a buckling wavelength of ~1.8 r_c) only fixes C to within ~30 %:
     asserted 0.7 < C < 1.4; the default run (level 3) is the measurement."""
-    res = _experiment("emb_mechanics").run(quick=True, out_dir=None, parts=("buckle",))
-    for r in res["buckling"]["radii"]:
+    res = emb.buckling(2, [3.0, 4.0], 5, bisections=3, volume_steps=emb.VOLUME_STEPS_QUICK,
+                       volume_radii=[4.0])
+    for r in res["radii"]:
         lam = np.array(r["lowest_eigenvalue"])
         assert np.all(np.diff(lam[np.isfinite(lam)]) < 0)
         lo, hi = r["bracket"]
         assert lo < r["dp_c"] < hi and (hi - lo) < 0.2 * r["dp_classical"]
         assert 0.7 < r["C_single"] < 1.4
-    assert 0.7 < res["buckling"]["fit"]["C"] < 1.4
+    assert 0.7 < res["fit"]["C"] < 1.4
     # Fig. S6a's post-buckled branch (quick: R = 4 only) by volume control: its peak
     # pressure and the eigenvalue dp_c bracket the same critical point (the buckling
     # modes are volume-neutral to ~1e-4, so the constrained and the free Hessian lose
     # definiteness together): the two bisection brackets overlap (measured: the
     # midpoints differ by +0.5 %, the brackets are 2 % and 1.2 % wide). After the
     # snap dp drops by more than half (measured 94 %) and the branch is stable.
-    (r,) = [r for r in res["buckling"]["radii"] if "volume_control" in r]
+    (r,) = [r for r in res["radii"] if "volume_control" in r]
     vc = r["volume_control"]
     assert vc["converged"] and sum(vc["kicked"]) == 1
     lo, hi = r["bracket"]

@@ -14,7 +14,11 @@ layered (a module imports only those above it)::
     volume        solve_volume: prescribed volume by augmented Lagrangian; the
                   bordered (branch-following) Newton corrector
     volume_path   volume_continuation through snap-through
-    measure       strains of a sheet, line fits, the mirror-buckled start (NumPy only)
+    measure       strains of a sheet and of a cylinder, line fits, the mirror-buckled
+                  start (NumPy only)
+    shells        the shell theory the S3 measurements compare with (S65, S71, S73,
+                  S28-S31, S78) and the Table S3 parameter sets; no solver
+    sheet, emb, gv  the S3.1-S3.3 measurements (Figs S3-S7) that experiments/ plot
 
 :mod:`dpdjax.eigenmodes` uses :mod:`.linalg` alone. Importing this package imports
 nothing else: ``dpdjax.mechanics.linalg`` comes without the solver.
