@@ -217,6 +217,7 @@ def test_per_pair_kernel_power_uses_each_pairs_k():
         make_parameters({"w": 1.0, "g": 2.0}, kernel_power=[[1.0, -1.0], [-1.0, 1.0]])
 
 
+@pytest.mark.slow
 def test_neighbor_list_forces_equal_all_pairs_and_do_not_depend_on_slot_order():
     driver, p, x, v = _water_box(4.0, seed=2)
     state = driver.init(p, x, v, seed=3)
@@ -379,6 +380,7 @@ def test_largest_one_step_move_is_exact():
     assert 0.0 < driver.stats.last_max_move < 0.2
 
 
+@pytest.mark.slow
 def test_dense_search_gives_the_same_trajectory_as_ordered_sparse():
     # The dense jax-md search compacted by dense_to_pairs must list the same pairs in the
     # same canonical order as jax-md's ordered sparse search: the runs agree bit for bit.
@@ -437,6 +439,7 @@ def test_pressure_matches_published_equation_of_state(equilibrium_run):
     assert abs(dr_mean) < 4 * dr_error + 0.02, (dr_mean, dr_error)
 
 
+@pytest.mark.slow
 def test_msd_grows_and_momentum_stays_zero(equilibrium_run):
     _, samples = equilibrium_run
     msd = samples["msd"]

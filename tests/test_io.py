@@ -95,6 +95,7 @@ def test_multiple_time_step_restart_is_bit_identical(tmp_path):
         Job(single).restore(saved)
 
 
+@pytest.mark.slow
 def test_trajectory_file_and_xdmf(coupled, tmp_path):
     job, state = coupled
     out = tmp_path / "t.h5"
@@ -121,6 +122,7 @@ def test_trajectory_file_and_xdmf(coupled, tmp_path):
         io.TrajectoryWriter(out, job)
 
 
+@pytest.mark.slow
 def test_blowup_names_beads_and_step(coupled):
     job, state = coupled
     velocities = state.velocities.at[500].set(jnp.array([3.0e4, 0.0, 0.0]))
