@@ -24,7 +24,9 @@ import math
 
 import numpy as np
 
-__all__ = ["running_mean", "read_trajectory", "s71_response", "plot_observables"]
+from dpdjax.geometry import enclosed_volume, surface_area
+
+__all__ = ["running_mean", "read_run", "s71_response", "plot_observables"]
 
 RUNNING_MEAN_TIME = 0.05
 """Width (tau) of the centred running mean drawn over the volume and dp: longer than
@@ -48,7 +50,7 @@ def running_mean(x, width: int) -> np.ndarray:
     return (cumulative[hi] - cumulative[lo]) / (hi - lo)
 
 
-def read_trajectory(h5_path) -> dict:
+def read_run(h5_path) -> dict:
     """The observables, the shell kind, K_a and the stress-free V_0, A_0 of a trajectory.
 
     Returns ``{"observables": {name: array}, "shell": str | None, "area_modulus": float
@@ -69,10 +71,8 @@ def read_trajectory(h5_path) -> dict:
     if area_modulus is not None:
         out["area_modulus"] = float(area_modulus)
     if reference is not None and triangles is not None:
-        a, b, c = (reference[triangles[:, k]] for k in range(3))
-        # |signed volume|: the meshes' normals point inwards (dpdjax.mesh)
-        out["V0"] = abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)
-        out["A0"] = float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+        out["V0"] = float(enclosed_volume(reference, triangles))   # inward normals: V > 0
+        out["A0"] = float(surface_area(reference, triangles))
     return out
 
 
@@ -88,7 +88,7 @@ def s71_response(trajectory: dict) -> dict | None:
     """The volume change of a spherical shell under a pressure load against S71.
 
     Args:
-      trajectory: `read_trajectory`'s dict.
+      trajectory: `read_run`'s dict.
 
     Returns:
       None unless the shell is an EMB with K_a and a stored mesh, and a_ww changes during
@@ -158,7 +158,7 @@ def plot_observables(h5_path, png_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    trajectory = read_trajectory(h5_path)
+    trajectory = read_run(h5_path)
     obs = trajectory["observables"]
     if "time" not in obs or not len(obs["time"]):   # e.g. a blow-up before the first sample
         fig, ax = plt.subplots(figsize=(7, 2))
