@@ -126,19 +126,23 @@ class Mesh:
                             f"{len(self.boundary_edges)} boundary edges")
         return self
 
+    # geometry by dpdjax.geometry (imported on use: it imports jax, a mesh does not)
     def signed_volume(self) -> float:
         """Enclosed volume, positive for inward normals (SI convention)."""
-        x1, x2, x3 = (self.vertices[self.triangles[:, k]] for k in range(3))
-        return float(-np.einsum("ij,ij->", x1, np.cross(x2, x3)) / 6.0)
+        from dpdjax.geometry import enclosed_volume
+
+        return float(enclosed_volume(self.vertices, self.triangles))
 
     def area(self) -> float:
-        x1, x2, x3 = (self.vertices[self.triangles[:, k]] for k in range(3))
-        return float(0.5 * np.linalg.norm(np.cross(x2 - x1, x3 - x1), axis=1).sum())
+        from dpdjax.geometry import surface_area
+
+        return float(surface_area(self.vertices, self.triangles))
 
     def triangle_normals(self) -> np.ndarray:
         """``[t, 3]`` unit normals ``n* / |n*|`` (inward on closed meshes)."""
-        x1, x2, x3 = (self.vertices[self.triangles[:, k]] for k in range(3))
-        n = np.cross(x2 - x1, x3 - x1)
+        from dpdjax.geometry import triangle_area_vectors
+
+        n = triangle_area_vectors(self.vertices, self.triangles)
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 

@@ -99,8 +99,9 @@ def validate(mesh: Mesh, closed: bool | None = None) -> Mesh:
     if not np.isfinite(mesh.vertices).all():
         bad = int(np.argmax(~np.isfinite(mesh.vertices).all(axis=1)))
         raise MeshError(f"mesh '{mesh.name}': vertex {bad} has a non-finite coordinate")
-    x1, x2, x3 = (mesh.vertices[mesh.triangles[:, k]] for k in range(3))
-    area = 0.5 * np.linalg.norm(np.cross(x2 - x1, x3 - x1), axis=1)
+    from dpdjax.geometry import triangle_areas
+
+    area = triangle_areas(mesh.vertices, mesh.triangles)
     mean_edge = np.linalg.norm(mesh.vertices[mesh.edges[:, 1]]
                                - mesh.vertices[mesh.edges[:, 0]], axis=1).mean()
     ratio = area / mean_edge**2
