@@ -16,6 +16,11 @@ Closed forms of SI S3 (no solver here), in model units:
 * :func:`orthotropic_constants`: E_t, E_l, nu_lt, G of the orthotropic S14 shell
   (S28-S31, :mod:`dpdjax.elastic`).
 * :func:`cylinder_compression_slope`: dV/V per unit dp of the GV cylinder (S78).
+* :func:`kantor_lattice_bending`: the bending operator of the (anisotropic) Kantor term
+  on the GV's ring lattice, and the rigidities D_z, D_theta it gives
+  (:mod:`dpdjax.membrane.kantor`).
+* :func:`donnell_buckling_pressure`: Donnell's critical hydrostatic pressure of a
+  simply supported orthotropic cylinder.
 
 The Table S3 shells as :class:`~dpdjax.membrane.MembraneParams` (:func:`emb_params`,
 :func:`gv_params`; the derivation is :mod:`dpdjax.units`), and the GV's geometry
@@ -26,13 +31,16 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .. import elastic, units
 from ..membrane import MembraneParams
 
 __all__ = ["emb_params", "gv_params", "gv_geometry", "shell_constants",
            "stretched_diameter", "sphere_compression_slope", "classical_buckling_pressure",
            "orthotropic_sphere_compression", "orthotropic_constants",
-           "cylinder_compression_slope"]
+           "cylinder_compression_slope", "RING_LATTICE_HINGES", "kantor_lattice_bending",
+           "kantor_rigidities", "donnell_buckling_pressure"]
 
 
 def emb_params() -> MembraneParams:
@@ -127,3 +135,79 @@ def cylinder_compression_slope(radius: float, constants: dict) -> float:
     :func:`orthotropic_constants`."""
     el, et, nu = constants["E_l"], constants["E_t"], constants["nu_lt"]
     return -radius / (2 * el) * (1 - 4 * nu + 4 * el / et)
+
+
+RING_LATTICE_HINGES = (math.pi / 2, math.pi / 6, -math.pi / 6)
+"""The angles between the three edge families and the axis on the GV's cylinder lattice
+(rings of vertices: one family along the hoop, two at +-30 deg to the axis)."""
+
+
+def kantor_lattice_bending(params: MembraneParams, alpha, beta,
+                           hinges=RING_LATTICE_HINGES):
+    """The bending operator B(alpha, beta) of the Kantor term on an equilateral lattice.
+
+    A mode ``w = W sin(alpha x) sin(beta y)`` (x along the axis m, y across) stores
+    ``W^2 B / 8`` per area; for an isotropic plate B = D (alpha^2 + beta^2)^2. From the
+    hinge fold of :mod:`dpdjax.membrane.kantor`, ``theta_k = l (3 n_k.C.n_k -
+    t_k.C.t_k) / (2 sqrt 3)`` with 2 / (sqrt(3) l^2) hinges per area per family, the
+    energy density of a curvature tensor C is ``Q(C) = sum_k kappa_k (3 n.C.n -
+    t.C.t)^2 / (12 sqrt 3)``, and B = 2 [Q(diag(alpha^2, beta^2)) + Q(offdiag(alpha
+    beta))] (the mode's normal and twist curvatures are out of phase).
+
+    Args:
+      params: ``bending`` (kappa_perp) and ``bending_anisotropy`` (Delta kappa_b).
+      alpha, beta: axial and circumferential wave numbers (arrays broadcast).
+      hinges: the angles of the edge families to the axis.
+    """
+    alpha, beta = np.asarray(alpha, dtype=float), np.asarray(beta, dtype=float)
+    total = 0.0
+    for phi in hinges:
+        kappa = float(params.bending) + float(params.bending_anisotropy) * math.cos(phi)**2
+        t = (math.cos(phi), math.sin(phi))
+        n = (-math.sin(phi), math.cos(phi))
+        # 3 n.C.n - t.C.t for C = diag(alpha^2, beta^2) and for C = [[0, ab], [ab, 0]]
+        normal = (3 * n[0]**2 - t[0]**2) * alpha**2 + (3 * n[1]**2 - t[1]**2) * beta**2
+        twist = 2 * (3 * n[0] * n[1] - t[0] * t[1]) * alpha * beta
+        total = total + kappa * (normal**2 + twist**2)
+    return 2.0 * total / (12.0 * math.sqrt(3.0))
+
+
+def kantor_rigidities(params: MembraneParams, hinges=RING_LATTICE_HINGES) -> dict:
+    """D_z (curvature along the axis) and D_theta (across it, hoop bending) of the Kantor
+    term on the lattice (:func:`kantor_lattice_bending` of a cylinder, B = D k^4):
+    isotropic, both are (sqrt 3 / 2) kappa_b; on the ring lattice D_theta =
+    (sqrt 3 / 2) kappa_b + Delta kappa_b / sqrt 3 and D_z = (sqrt 3 / 2) kappa_b."""
+    return {"D_z": float(kantor_lattice_bending(params, 1.0, 0.0, hinges)),
+            "D_theta": float(kantor_lattice_bending(params, 0.0, 1.0, hinges))}
+
+
+def donnell_buckling_pressure(params: MembraneParams, radius: float, length: float, *,
+                              hydrostatic: bool = True, n_max: int = 20,
+                              m_max: int = 10) -> dict:
+    """Donnell's critical pressure of a simply supported orthotropic cylinder.
+
+    Mode ``w = sin(m pi x / L) cos(n y / R)``, alpha = m pi / L, beta = n / R; the
+    compressive resultants of a pressure p are N_theta = p R and, with closed ends
+    (``hydrostatic``), N_x = p R / 2. Donnell's equations give
+
+        p R (alpha^2 / 2 + beta^2) = B(alpha, beta) + alpha^4 / (R^2 J(alpha, beta)),
+        J = alpha^4 / E_t + (1 / G - 2 nu_lt / E_l) alpha^2 beta^2 + beta^4 / E_l,
+
+    with the 2D moduli of S28-S31 (:func:`orthotropic_constants`, E_l along the axis)
+    and the Kantor bending operator B of :func:`kantor_lattice_bending` (isotropic: B =
+    (sqrt 3 / 2) kappa_b (alpha^2 + beta^2)^2). Minimised over n >= 2, m >= 1.
+    Donnell's shallow-shell form overestimates the n = 2 ring mode (4 D / R^3 where ring
+    theory has 3 D / R^3); it is good for n >= 3.
+
+    Returns:
+      ``{"pressure", "n", "m"}`` in the units of ``params``, ``radius`` and ``length``.
+    """
+    c = orthotropic_constants(params)
+    n, m = np.meshgrid(np.arange(2, n_max + 1), np.arange(1, m_max + 1), indexing="ij")
+    alpha, beta = m * math.pi / length, n / radius
+    compliance = (alpha**4 / c["E_t"] + (1 / c["G"] - 2 * c["nu_lt"] / c["E_l"])
+                  * alpha**2 * beta**2 + beta**4 / c["E_l"])
+    load = radius * ((alpha**2 / 2 if hydrostatic else 0.0) + beta**2)
+    p = (kantor_lattice_bending(params, alpha, beta) + alpha**4 / (radius**2 * compliance)) / load
+    i, j = np.unravel_index(np.argmin(p), p.shape)
+    return {"pressure": float(p[i, j]), "n": int(n[i, j]), "m": int(m[i, j])}

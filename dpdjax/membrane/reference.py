@@ -30,9 +30,15 @@ class MembraneParams(NamedTuple):
       b1, b2: nonlinear shear coefficients of S9 (dimensionless).
       longitudinal_shear: mu_L of S14 (orthotropic only).
       anisotropic_stiffness: c of S14 (orthotropic only).
-      bending: the Kantor kappa_b of S33 (k_BT0).
+      bending: the Kantor kappa_b of S33 (k_BT0); with ``bending_anisotropy`` the
+        stiffness of the hinges perpendicular to the anisotropy axis, kappa_perp.
       area_penalty: k_A of the global area penalty k_A (A - A0)^2 / (2 A0).
       volume_penalty: k_V of the global volume penalty k_V (V - V0)^2 / (2 V0).
+      bending_anisotropy: Delta kappa_b of the anisotropic Kantor term
+        (:mod:`dpdjax.membrane.kantor`): hinge ``e`` has the stiffness
+        ``kappa_b + Delta kappa_b cos^2 phi_e``, ``phi_e`` the angle between its
+        reference edge and the anisotropy axis, so kappa_par = kappa_b + Delta kappa_b
+        for hinges along the axis (0: S33 as printed).
     """
 
     area_modulus: float = 0.0
@@ -46,6 +52,7 @@ class MembraneParams(NamedTuple):
     bending: float = 0.0
     area_penalty: float = 0.0
     volume_penalty: float = 0.0
+    bending_anisotropy: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +72,8 @@ class Reference:
       cos_angle, sin_angle: ``[t]`` cos phi0, sin phi0 of the angle between xi_12^0, xi_13^0.
       area: ``[t]`` A0.
       cos_spontaneous, sin_spontaneous: ``[d]`` cos theta0, sin theta0 (S33).
+      hinge_axis_cos2: ``[d]`` cos^2 of the angle between each pair's shared reference
+        edge (x1 x3) and the reference anisotropy axis (the anisotropic Kantor term).
       total_area: A0 of the whole surface (for the area penalty).
       total_volume: V0 enclosed (for the volume penalty; 0 for open meshes).
       constant_axis: ``[3]`` the anisotropy axis when ``axis_vertices`` is None.
@@ -85,6 +94,7 @@ class Reference:
     area: jax.Array
     cos_spontaneous: jax.Array
     sin_spontaneous: jax.Array
+    hinge_axis_cos2: jax.Array
     total_area: jax.Array
     total_volume: jax.Array
     constant_axis: jax.Array
@@ -135,7 +145,8 @@ def reference_geometry(mesh: Mesh, *, spontaneous_angle: float | None = None,
       mesh: the stress-free mesh (its vertex positions define l0, l0', phi0, A0).
       spontaneous_angle: None to take theta0 of every pair from ``mesh`` (S33); a number
         for one constant theta0 everywhere (Mirheo's convention).
-      axis: the anisotropy axis for the orthotropic term: ``"tips"`` (the ``"tips"``
+      axis: the anisotropy axis for the orthotropic term and the anisotropic Kantor
+        term (whose hinge angles are taken on the reference mesh): ``"tips"`` (the ``"tips"``
         vertex group, S55; default when the mesh has one), a 3-vector for a constant
         axis (e.g. ``(1, 0, 0)`` for the S3.1 sheet), or None (default: tips if present,
         else e_x).
@@ -170,6 +181,8 @@ def reference_geometry(mesh: Mesh, *, spontaneous_angle: float | None = None,
         if constant_axis.shape != (3,) or not np.linalg.norm(constant_axis) > 0:
             raise ValueError(f"axis must be 'tips' or a nonzero 3-vector, got {axis!r}")
         axis_vertices = None
+    hinge_cos2 = _hinge_axis_cos2(x, mesh.dihedrals, constant_axis if axis_vertices is None
+                                  else x[axis_vertices[1]] - x[axis_vertices[0]])
     return Reference(
         triangles=jnp.asarray(tri), dihedrals=jnp.asarray(mesh.dihedrals),
         dihedral_triangles=jnp.asarray(mesh.dihedral_triangles),
@@ -177,7 +190,17 @@ def reference_geometry(mesh: Mesh, *, spontaneous_angle: float | None = None,
         edge_dot=jnp.asarray(dot0), cos_angle=jnp.asarray(dot0 / (l0 * l0p)),
         sin_angle=jnp.asarray(2.0 * area / (l0 * l0p)), area=jnp.asarray(area),
         cos_spontaneous=jnp.asarray(cos_t), sin_spontaneous=jnp.asarray(sin_t),
+        hinge_axis_cos2=jnp.asarray(hinge_cos2),
         total_area=jnp.asarray(area.sum()),
         total_volume=jnp.asarray(mesh.signed_volume() if mesh.closed else 0.0),
         constant_axis=jnp.asarray(constant_axis), axis_vertices=axis_vertices,
         closed=bool(mesh.closed))
+
+
+def _hinge_axis_cos2(x, dihedrals, axis) -> np.ndarray:
+    """``[d]`` cos^2 of the angle between each hinge (edge x1 x3 of the pair) and ``axis``."""
+    if len(dihedrals) == 0:
+        return np.zeros(0)
+    edge = x[dihedrals[:, 2]] - x[dihedrals[:, 0]]
+    cos = edge @ (axis / np.linalg.norm(axis)) / np.linalg.norm(edge, axis=1)
+    return cos**2

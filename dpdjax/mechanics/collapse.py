@@ -1,0 +1,292 @@
+"""Collapse pressure of gas vesicles, and its derivative (issue 19).
+
+The critical pressure dp_c of a closed shell under a uniform pressure difference is
+where the lowest eigenvalue lambda of the Hessian of ``Pi = U + dp V`` (free DOFs,
+rigid modes pinned) on the equilibrium path crosses zero
+(:mod:`~dpdjax.mechanics.continuation`). Here it is located to round-off, not to a
+bisection bracket: :func:`critical_pressure` brackets the crossing by continuation and
+then solves ``lambda(dp) = 0`` by Newton's method with the exact d lambda / d dp of
+:func:`critical_sensitivities`.
+
+Implicit differentiation (:func:`critical_sensitivities`). On the path ``g(x; q) =
+dPi/dx = 0`` (q: the pressure or any parameter), the lowest eigenpair (lambda, v), |v| =
+1, has ``d lambda / dq = d_q f - w . d_q g`` with ``f(x; q) = v . H(x; q) v`` and ``w``
+the solution of ``H w = d_x f`` (Hellmann-Feynman plus the path's response dx/dq =
+-H^-1 d_q g, folded into one adjoint solve). At the critical point H is singular along
+v; the adjoint is solved in the complement of v by the bordered system ``[[H, v], [v^T,
+0]]``, which is exact when ``v . d_x f = D^3 Pi[v, v, v] = 0``: a symmetric bifurcation,
+as for the GV's n >= 2 lobes (v and -v are the same mode turned by pi / n) and
+whatever the mesh's small asymmetries leave of it (reported as ``cubic``). Then
+``d dp_c / d theta = -(d lambda / d theta) / (d lambda / d dp)`` for every field theta of
+:class:`~dpdjax.membrane.MembraneParams`.
+
+GV walls of other diameters (:func:`gv_wall`): Table S3's wall (E_t, E_l, nu_lt, h,
+f_scale, so K_a, mu, mu_L, c, kappa_b are the same in N/m and J) on a cylinder of the
+given diameter, height and cone height, in the GV unit set (r_c = 35 nm). A model
+pressure converts to MPa as ``dp_model (k_BT0 / r_c^3) / f_scale`` (:func:`to_mpa`):
+every elastic coefficient was multiplied by f_scale, so the pressures they resist
+were too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .. import units
+from ..membrane import MembraneParams
+from .continuation import continuation
+from .loads import make_load
+from .problem import Problem
+from .solve import Equilibrium, solve
+
+__all__ = ["BRIGHT_WALSBY", "bright_walsby", "gv_wall", "to_mpa", "CriticalPoint",
+           "critical_pressure", "critical_sensitivities", "mode_numbers"]
+
+BRIGHT_WALSBY = (461.0, -1.53)
+"""Bright & Walsby, Microbiology 145, 2769 (1999): p_c = 461 d^-1.53 MPa, d in nm."""
+
+NEWTON_RTOL = 1e-8
+"""Relative change of dp at which the Newton iteration on lambda(dp) = 0 stops."""
+NEWTON_STEPS = 30
+SHORT_OF_ROOT = 1e-3
+"""Each step aims this fraction short of the predicted root, so that the path stays
+stable (past dp_c the descent solver leaves it for a buckled state)."""
+SOLVE_RTOL = 1e-12
+"""Force tolerance of the equilibria on the way (relative to the load): lambda, and its
+derivative, need the path to round-off."""
+
+
+def bright_walsby(diameter_nm):
+    """The measured critical collapse pressure (MPa) of GVs of diameter ``d`` (nm)."""
+    a, b = BRIGHT_WALSBY
+    return a * np.asarray(diameter_nm, dtype=float)**b
+
+
+def gv_wall(diameter_nm: float, height_nm: float = 500.0, cone_height_nm: float = 75.0,
+            bending_anisotropy: float = 0.0) -> tuple[dict, MembraneParams]:
+    """Table S3's GV wall on a vesicle of the given size (module docstring).
+
+    Returns:
+      ``(geometry, params)``: ``{"diameter", "height", "cone_height", "radius",
+      "cylinder_height"}`` in r_c, and the :class:`MembraneParams` (GV unit set) with
+      ``bending_anisotropy`` (Delta kappa_b, k_BT0) added.
+    """
+    for name, value in (("diameter_nm", diameter_nm), ("height_nm", height_nm),
+                        ("cone_height_nm", cone_height_nm)):
+        if not value > 0:
+            raise ValueError(f"gv_wall: {name} = {value}; allowed: > 0")
+    if not height_nm > 2 * cone_height_nm:
+        raise ValueError(f"gv_wall: height_nm = {height_nm}; allowed: > 2 x cone_height_nm "
+                         f"= {2 * cone_height_nm}")
+    table = units.gv_parameters(units.GVInputs(diameter=diameter_nm * 1e-9,
+                                               height=height_nm * 1e-9,
+                                               cone_height=cone_height_nm * 1e-9))
+    params = MembraneParams(
+        area_modulus=table["area_modulus"].model, shear_modulus=table["shear_modulus"].model,
+        longitudinal_shear=table["longitudinal_shear"].model,
+        anisotropic_stiffness=table["anisotropic_stiffness"].model,
+        bending=table["bending"].model, bending_anisotropy=float(bending_anisotropy))
+    d, h, hc = (table[k].model for k in ("diameter", "height", "cone_height"))
+    return ({"diameter": d, "height": h, "cone_height": hc, "radius": d / 2,
+             "cylinder_height": h - 2 * hc}, params)
+
+
+def to_mpa(pressure_model: float, unit_set: units.UnitSet = units.GV_UNITS) -> float:
+    """A model pressure of the f_scale-d shell in MPa (module docstring)."""
+    return unit_set.to_si(float(pressure_model), "Pa") / unit_set.f_scale / 1e6
+
+
+@dataclasses.dataclass
+class CriticalPoint:
+    """Result of :func:`critical_pressure`.
+
+    Attributes:
+      pressure: dp_c (model units).
+      state: the last stable equilibrium on the path, within ``NEWTON_RTOL`` of dp_c.
+      eigenvalue: the lowest Hessian eigenvalue there (> 0, ~0).
+      mode: ``[m]`` its unit eigenvector on the free DOFs (the buckling mode).
+      second: the next eigenvalue (the lobe's partner, split by the mesh).
+      d_eigenvalue_d_pressure: d lambda / d dp at dp_c (negative).
+      newton: ``[(dp, lambda)]`` of the stable points of the approach.
+    """
+
+    pressure: float
+    state: Equilibrium
+    eigenvalue: float
+    mode: np.ndarray
+    second: float
+    d_eigenvalue_d_pressure: float
+    newton: list
+
+
+def _eigenpairs(problem, params, load, free):
+    values, vectors = problem.lowest_eigenpairs(free, params, load, k=2)
+    return values, vectors / np.linalg.norm(vectors, axis=0)
+
+
+def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
+                      start: float = 0.6, stop: float = 3.0, steps: int = 10,
+                      log=None) -> CriticalPoint:
+    """dp_c located to round-off (module docstring).
+
+    Args:
+      problem: a closed shell (``make_problem``), float64.
+      params: its parameters.
+      guess: an estimate of dp_c (e.g. Donnell's,
+        :func:`~dpdjax.mechanics.shells.donnell_buckling_pressure`).
+      start, stop, steps: the bracketing continuation runs over ``steps`` pressures
+        from ``start`` to ``stop`` x ``guess``.
+      log: optional ``str -> None`` per step.
+
+    Raises:
+      RuntimeError: no instability up to ``stop x guess``, or Newton did not converge.
+    """
+    values = np.linspace(start, stop, steps) * guess
+    progress = None if log is None else (
+        lambda v, s, lam: log(f"    dp = {v:10.4f}  lowest eigenvalue {lam:11.4e}"))
+    path = continuation(problem, params, lambda p: make_load(problem, pressure=p), values,
+                        bisections=3, post_buckling=False,
+                        solve_kwargs={"rtol": SOLVE_RTOL}, progress=progress)
+    if path.critical is None:
+        raise RuntimeError(f"critical_pressure: stable up to dp = {values[-1]:g} "
+                           f"({stop} x the guess {guess:g}); raise stop")
+    lo, hi = path.critical_bracket
+    stable = [s for v, s in zip(path.values, path.states) if v <= lo and s.converged]
+    p = lo
+    state = solve(problem, params, make_load(problem, pressure=p),
+                  stable[-1].free if stable else None, rtol=SOLVE_RTOL)
+    point = _stable_point(problem, params, p, state)
+    history, previous = [(p, point.eigenvalue)], None
+    for _ in range(NEWTON_STEPS):
+        step = _root_step(point, previous)
+        if log is not None:
+            log(f"    dp = {p:.12g}  lambda = {point.eigenvalue:.3e} (next "
+                f"{point.second:.3e})  predicted dp_c = {p + step:.12g}")
+        if abs(step) <= NEWTON_RTOL * abs(p):
+            point.pressure, point.newton = p + step, history
+            return point
+        for _ in range(NEWTON_STEPS):          # aim a hair short of the predicted root
+            trial_p = p + (1.0 - SHORT_OF_ROOT) * step
+            trial = solve(problem, params, make_load(problem, pressure=trial_p), state.free,
+                          rtol=SOLVE_RTOL, max_iter=25, on_failure="return")
+            if trial.converged:
+                candidate = _stable_point(problem, params, trial_p, trial)
+                if 0.0 < candidate.eigenvalue < point.eigenvalue:
+                    break
+            step *= 0.5                        # overshot, or left the path: shorter
+        else:
+            break
+        previous = (p, point.eigenvalue)
+        p, state, point = trial_p, trial, candidate
+        history.append((p, point.eigenvalue))
+    raise RuntimeError(f"critical_pressure: the root of lambda(dp) not reached to "
+                       f"{NEWTON_RTOL:g} in {NEWTON_STEPS} steps: {history}")
+
+
+def _stable_point(problem, params, pressure, state) -> CriticalPoint:
+    """The eigenpairs and d lambda / d dp at a stable equilibrium on the path."""
+    values, vectors = _eigenpairs(problem, params, make_load(problem, pressure=pressure),
+                                  state.free)
+    point = CriticalPoint(pressure, state, float(values[0]), vectors[:, 0],
+                          float(values[1]), np.nan, [])
+    point.d_eigenvalue_d_pressure = critical_sensitivities(
+        problem, params, point)["d_eigenvalue_d_pressure"]
+    return point
+
+
+def _root_step(point: CriticalPoint, previous) -> float:
+    """The step in dp to the root of F = lambda^2: Newton's from (F, F'), or, with an
+    earlier point ``(dp, lambda)``, the root of the quadratic through both with that
+    slope. F, not lambda: the mesh's imperfection turns the bifurcation into a limit
+    point, where lambda ~ sqrt(dp_c - dp) and F is linear (for a clean bifurcation,
+    lambda linear, the quadratic model takes the curvature of F)."""
+    f, slope = point.eigenvalue**2, 2.0 * point.eigenvalue * point.d_eigenvalue_d_pressure
+    newton = -f / slope
+    if previous is None:
+        return newton
+    h = previous[0] - point.pressure
+    curvature = (previous[1]**2 - f - slope * h) / h**2
+    disc = slope**2 - 4.0 * curvature * f
+    if curvature == 0.0 or disc < 0.0:
+        return newton
+    roots = [(-slope + sgn * np.sqrt(disc)) / (2.0 * curvature) for sgn in (1.0, -1.0)]
+    ahead = [r for r in roots if r > 0.0]
+    return min(ahead) if ahead else newton
+
+
+def critical_sensitivities(problem: Problem, params: MembraneParams,
+                           point: CriticalPoint) -> dict:
+    """d lambda / d dp, d lambda / d theta and d dp_c / d theta at ``point`` (module
+    docstring), for every field theta of :class:`MembraneParams`.
+
+    Returns:
+      ``{"d_eigenvalue_d_pressure", "d_eigenvalue_d_params" (MembraneParams),
+      "d_pressure_d_params" (MembraneParams), "cubic"}``; ``cubic`` is
+      |D^3 Pi[v, v, v]| / |d_x f|, the asymmetry the bordered adjoint neglects.
+    """
+    params = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), params)
+    load = make_load(problem, pressure=point.pressure)
+    free = jnp.asarray(point.state.free)
+    v = jnp.asarray(point.mode)
+
+    def curvature(f, th, ld):
+        """f = v . H v (the Rayleigh quotient of the unit mode)."""
+        grad = jax.grad(problem.potential)
+        return jnp.dot(v, jax.jvp(lambda y: grad(y, th, ld), (f,), (v,))[1])
+
+    df_dx, df_dth, df_dload = jax.grad(curvature, argnums=(0, 1, 2))(free, params, load)
+    hess = problem.hessian(np.asarray(free), params, load)
+    vn = np.asarray(v)
+    rhs = np.asarray(df_dx)
+    w = scipy.sparse.linalg.spsolve(hess.tocsc(), rhs)
+
+    def adjoint(th, ld):
+        return jnp.dot(jnp.asarray(w), jax.grad(problem.potential)(free, th, ld))
+
+    dg_dth, dg_dload = jax.grad(adjoint, argnums=(0, 1))(params, load)
+    dlam_dp = float(df_dload.pressure - dg_dload.pressure)
+    dlam_dth = jax.tree.map(lambda a, b: float(a - b), df_dth, dg_dth)
+    dp_dth = jax.tree.map(lambda d: -d / dlam_dp, dlam_dth)
+    return {"d_eigenvalue_d_pressure": dlam_dp, "d_eigenvalue_d_params": dlam_dth,
+            "d_pressure_d_params": dp_dth,
+            "cubic": float(abs(vn @ rhs) / max(np.linalg.norm(rhs), 1e-300))}
+
+
+def mode_numbers(mesh, problem: Problem, mode, load=None) -> dict:
+    """The circumferential wave number n and the axial half-wave count m of a GV mode.
+
+    The radial part of the mode at each cylinder vertex (|z| < H_cyl / 2 - one ring), its
+    angular Fourier power by n over the whole cylinder (n from the largest), and m the
+    number of sign changes + 1 along z of that harmonic's amplitude per ring (rings by
+    rounding z to the ring spacing).
+    """
+    load = load or make_load(problem)
+    disp = np.zeros(problem.n_vertices * 3)
+    disp[problem.free_index] = np.asarray(mode)
+    disp = disp.reshape(-1, 3)
+    x = mesh.vertices
+    r = np.hypot(x[:, 0], x[:, 1])
+    radius = np.median(r)
+    cyl = np.abs(r - radius) < 1e-6 * radius
+    phi = np.arctan2(x[cyl, 1], x[cyl, 0])
+    radial = (disp[cyl, 0] * np.cos(phi) + disp[cyl, 1] * np.sin(phi))
+    z = x[cyl, 2]
+    power = [abs(np.sum(radial * np.exp(-1j * n * phi)))**2 for n in range(0, 13)]
+    n_best = int(np.argmax(power))
+    spacing = np.min(np.diff(np.unique(np.round(z, 9))))
+    rings = np.round((z - z.min()) / spacing).astype(int)
+    coeff = np.array([np.sum(radial[rings == k] * np.exp(-1j * n_best * phi[rings == k]))
+                      for k in np.unique(rings)])
+    # each ring's coefficient projected on the phase of the largest ring's
+    ref = coeff[np.argmax(np.abs(coeff))]
+    amp = np.real(coeff * np.conj(ref)) / abs(ref)
+    signs = np.sign(amp[np.abs(amp) > 0.05 * abs(ref)])
+    half_waves = 1 + int(np.sum(signs[1:] != signs[:-1]))
+    return {"n": n_best, "m": half_waves,
+            "power_fraction": float(power[n_best] / max(sum(power), 1e-300))}

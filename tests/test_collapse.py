@@ -1,0 +1,108 @@
+"""The anisotropic Kantor term and the derivatives behind the differentiable collapse
+pressure (issue 19; `dpdjax.membrane.kantor`, `dpdjax.mechanics.collapse`)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax.membrane import MembraneModel, MembraneParams, membrane_energy, reference_geometry
+from dpdjax.mechanics import collapse, gv as gv_mech, shells
+from dpdjax.mechanics.loads import make_load
+from dpdjax.mechanics.problem import make_problem
+from dpdjax.mechanics.solve import solve
+from dpdjax.membrane.kantor import fold_angles
+from dpdjax.mesh import gas_vesicle, sheet
+
+
+def test_anisotropic_kantor_forces_match_finite_differences():
+    geo, params = collapse.gv_wall(140.0, bending_anisotropy=40.0)
+    mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"], edge_length=0.8)
+    ref = reference_geometry(mesh)
+    model = MembraneModel(elasticity="none")
+    x = mesh.vertices + 0.02 * np.random.default_rng(0).normal(size=mesh.vertices.shape)
+    energy = lambda y: membrane_energy(y, ref, params, model)  # noqa: E731
+    grad = np.asarray(jax.grad(energy)(jnp.asarray(x)))
+    h = 1e-6
+    for i, k in [(0, 0), (17, 2), (100, 1), (mesh.n_vertices - 1, 2)]:
+        e = np.zeros_like(x)
+        e[i, k] = h
+        fd = (float(energy(jnp.asarray(x + e))) - float(energy(jnp.asarray(x - e)))) / (2 * h)
+        # central differences: truncation ~h^2 |U'''| and round-off ~1e-16 U / h, both
+        # ~1e-9 of the force scale here
+        assert abs(fd - grad[i, k]) < 1e-6 * np.max(np.abs(grad)), (i, k, fd, grad[i, k])
+    # and the hinge weights: on the cylinder's ring lattice, cos^2 phi is 0 (ring edges)
+    # or 3/4 (the +-30 degree families), to the mesh's relaxation
+    mid = np.all(np.abs(mesh.vertices[mesh.dihedrals[:, [0, 2]], 2]) < 2.0, axis=1)
+    c2 = np.asarray(ref.hinge_axis_cos2)[mid]
+    assert np.all(np.minimum(np.abs(c2), np.abs(c2 - 0.75)) < 0.05), np.unique(c2.round(3))
+
+
+@pytest.mark.parametrize("direction", ["hoop", "axial"])
+def test_bent_lattice_rigidities_match_the_lattice_sum(direction):
+    # A flat lattice sheet (rows along x: one edge family perpendicular to the axis
+    # m = e_y, as the GV's ring edges are to its axis) bent onto a cylinder of radius R:
+    # curvature along x (across m, the GV's hoop bending) or along y (axial bending).
+    edge, radius = 0.1, 2.0
+    ny = 40
+    mesh = sheet(4.0, ny * math.sqrt(3) / 2 * edge, edge)
+    kappa, delta = 10.0, 30.0
+    params = MembraneParams(bending=kappa, bending_anisotropy=delta)
+    ref = reference_geometry(mesh, axis=(0.0, 1.0, 0.0))
+    x0 = mesh.vertices
+    u, w = (x0[:, 0], x0[:, 1]) if direction == "hoop" else (x0[:, 1], x0[:, 0])
+    bent = np.stack([radius * np.sin(u / radius), w, radius * (1 - np.cos(u / radius))], 1)
+    if direction == "axial":
+        bent = bent[:, [1, 0, 2]]
+    cos_t, sin_t = fold_angles(jnp.asarray(bent), ref)
+    stiffness = kappa + delta * np.asarray(ref.hinge_axis_cos2)
+    per_hinge = stiffness * (1 - np.asarray(cos_t) * np.asarray(ref.cos_spontaneous)
+                             - np.asarray(sin_t) * np.asarray(ref.sin_spontaneous))
+    # per edge family, the mean energy of its interior hinges (midpoints in the middle
+    # half of each side) times its bulk density, one hinge per vertex of area
+    # l x sqrt(3) l / 2 (the ring family: cos^2 = 0; the other two: 3/4)
+    mid = 0.5 * (x0[mesh.dihedrals[:, 0]] + x0[mesh.dihedrals[:, 2]])
+    lx, ly = np.ptp(x0[:, 0]), np.ptp(x0[:, 1])
+    inside = (np.abs(mid[:, 0] - lx / 2) < lx / 4) & (np.abs(mid[:, 1] - ly / 2) < ly / 4)
+    ring = np.asarray(ref.hinge_axis_cos2) < 0.375
+    density = (per_hinge[inside & ring].mean() + 2 * per_hinge[inside & ~ring].mean()) / (
+        edge * math.sqrt(3) / 2 * edge)
+    measured = 2 * density * radius**2                      # w = D c^2 / 2
+    expected = shells.kantor_rigidities(params)["D_theta" if direction == "hoop" else "D_z"]
+    # the lattice sum is the small-curvature limit: corrections O((l / R)^2) = 0.25 %
+    assert measured == pytest.approx(expected, rel=0.01), (measured, expected)
+
+
+@pytest.mark.slow
+def test_eigenvalue_derivatives_along_the_path_match_finite_differences():
+    # d lambda / d dp and d lambda / d theta along the equilibrium path at a stable point
+    # near buckling (the ingredients of d dp_c / d theta = -lambda_theta / lambda_dp).
+    geo, params = collapse.gv_wall(140.0, bending_anisotropy=20.0)
+    mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"], edge_length=0.8)
+    problem = make_problem(mesh, model=gv_mech.MODEL)
+    p0 = 36.0                                  # dp_c of this mesh ~ 47 (lambda ~ 8 here)
+
+    def lowest(pressure, prm, start=None):
+        load = make_load(problem, pressure=pressure)
+        state = solve(problem, prm, load, start, rtol=1e-13)
+        values, vectors = problem.lowest_eigenpairs(state.free, prm, load, k=1)
+        return state, float(values[0]), vectors[:, 0] / np.linalg.norm(vectors[:, 0])
+
+    state, lam, mode = lowest(p0, params)
+    point = collapse.CriticalPoint(p0, state, lam, mode, np.nan, np.nan, [])
+    sens = collapse.critical_sensitivities(problem, params, point)
+    # central differences of the eigenvalue along the re-solved path; steps of 1e-4
+    # relative: truncation ~1e-8 relative, round-off of lambda (~1e-16 x the stiffest
+    # eigenvalue ~1e7 -> 1e-9) over 2e-4 lambda ~ 1e-6 relative: the tolerance
+    h = 1e-4 * p0
+    fd_p = (lowest(p0 + h, params, state.free)[1] - lowest(p0 - h, params, state.free)[1]) / (2 * h)
+    assert sens["d_eigenvalue_d_pressure"] == pytest.approx(fd_p, rel=1e-5)
+    for name in ("bending", "bending_anisotropy", "area_modulus"):
+        value = getattr(params, name)
+        step = 1e-4 * value
+        up = lowest(p0, params._replace(**{name: value + step}), state.free)[1]
+        down = lowest(p0, params._replace(**{name: value - step}), state.free)[1]
+        fd = (up - down) / (2 * step)
+        assert getattr(sens["d_eigenvalue_d_params"], name) == pytest.approx(fd, rel=1e-5), name
