@@ -230,11 +230,14 @@ def _shell_model(config: Config, surface: meshlib.Mesh) -> ShellModel:
     params = mb.MembraneParams(
         area_modulus=s.area_modulus, shear_modulus=s.shear_modulus,
         longitudinal_shear=s.longitudinal_shear or 0.0,
-        anisotropic_stiffness=s.anisotropic_stiffness or 0.0, bending=s.bending)
+        anisotropic_stiffness=s.anisotropic_stiffness or 0.0, bending=s.bending,
+        bending_anisotropy=s.bending_anisotropy)
     model = mb.MembraneModel(elasticity="orthotropic" if orthotropic else "lim",
-                             bending=s.bending > 0, hold_axis=s.hold_axis)
+                             bending=s.bending > 0 or s.bending_anisotropy > 0,
+                             hold_axis=s.hold_axis)
     axis_arg = "tips" if (orthotropic and "tips" in surface.groups) else None
-    reference = mb.reference_geometry(surface, axis=axis_arg)
+    reference = mb.reference_geometry(surface, axis=axis_arg,
+                                      spontaneous_angle=s.spontaneous_angle)
     params = mb.MembraneParams(*(jnp.asarray(float(v)) for v in params))
     vertex_mass = s.mass_density * s.thickness * surface.area() / surface.n_vertices
     axis = np.array([0.0, 0.0, 1.0])

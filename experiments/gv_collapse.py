@@ -5,7 +5,8 @@ and cone height 75 nm as in Table S3), the quasi-static critical pressure
 (:func:`dpdjax.mechanics.collapse.critical_pressure`: the lowest Hessian eigenvalue on
 the pressurised path reaching zero, located to 1e-8), converted to MPa with the GV
 unit set (r_c = 35 nm, f_scale = 0.079: p [MPa] = p_model k_BT0 / r_c^3 / f_scale / 1e6),
-its mode (circumferential wave number n, axial half-waves m), Donnell's orthotropic
+its mode (circumferential wave number n, axial half-waves m; the mesh edge scales
+with d, so every GV has the same number of vertices around), Donnell's orthotropic
 estimate (:func:`dpdjax.mechanics.shells.donnell_buckling_pressure`, L = H_cyl) and the
 law p_c = 461 d^-1.53 MPa, with d p_c / d(kappa_b, Delta kappa_b) by implicit
 differentiation. ``--edges`` adds a mesh-convergence series at 140 nm.
@@ -36,9 +37,12 @@ from dpdjax.mesh import gas_vesicle  # noqa: E402
 
 
 def one(diameter_nm: float, edge: float, anisotropy: float, log) -> dict:
+    """One GV; ``edge`` is the mesh edge at 140 nm, scaled with the diameter (the same
+    number of vertices around the circumference at every d)."""
     t0 = time.time()
     geo, params = collapse.gv_wall(diameter_nm, bending_anisotropy=anisotropy)
-    mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"], edge_length=edge)
+    mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"],
+                       edge_length=edge * diameter_nm / 140.0)
     problem = make_problem(mesh, model=gv_mech.MODEL)
     donnell = shells.donnell_buckling_pressure(params, geo["radius"], geo["cylinder_height"])
     point = collapse.critical_pressure(problem, params, donnell["pressure"], log=log)
@@ -88,7 +92,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true",
                     help="edge 0.8, diameters 100 140 200, no convergence series")
-    ap.add_argument("--edge", type=float, default=0.5, help="mesh edge (r_c)")
+    ap.add_argument("--edge", type=float, default=0.5,
+                    help="mesh edge (r_c) at d = 140 nm, scaled with d")
     ap.add_argument("--diameters", type=float, nargs="+", default=[85, 100, 140, 200, 250])
     ap.add_argument("--edges", type=float, nargs="*", default=[0.8, 0.6, 0.5],
                     help="the mesh-convergence series at 140 nm")

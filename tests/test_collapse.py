@@ -98,11 +98,52 @@ def test_eigenvalue_derivatives_along_the_path_match_finite_differences():
     # eigenvalue ~1e7 -> 1e-9) over 2e-4 lambda ~ 1e-6 relative: the tolerance
     h = 1e-4 * p0
     fd_p = (lowest(p0 + h, params, state.free)[1] - lowest(p0 - h, params, state.free)[1]) / (2 * h)
-    assert sens["d_eigenvalue_d_pressure"] == pytest.approx(fd_p, rel=1e-5)
+    assert sens["d_eigenvalue_d_pressure"] == pytest.approx(fd_p, rel=1e-6)
     for name in ("bending", "bending_anisotropy", "area_modulus"):
         value = getattr(params, name)
         step = 1e-4 * value
         up = lowest(p0, params._replace(**{name: value + step}), state.free)[1]
         down = lowest(p0, params._replace(**{name: value - step}), state.free)[1]
         fd = (up - down) / (2 * step)
-        assert getattr(sens["d_eigenvalue_d_params"], name) == pytest.approx(fd, rel=1e-5), name
+        assert getattr(sens["d_eigenvalue_d_params"], name) == pytest.approx(fd, rel=1e-6), name
+
+
+def test_config_takes_a_constant_theta0_and_a_bending_anisotropy():
+    from pathlib import Path
+
+    from dpdjax.config import ConfigError, parse_config
+    from dpdjax.system import _shell_model, make_shell_mesh
+
+    text = (Path(__file__).parents[1] / "configs" / "small_emb.toml").read_text()
+    config = parse_config(text.replace("level = 2\n", "level = 2\nspontaneous_angle = 0.0\n"
+                                       "bending_anisotropy = 5.0\n"))
+    shell = _shell_model(config, make_shell_mesh(config))
+    assert np.all(np.asarray(shell.reference.cos_spontaneous) == 1.0)
+    assert np.all(np.asarray(shell.reference.sin_spontaneous) == 0.0)
+    assert float(shell.params.bending_anisotropy) == 5.0
+    default = _shell_model(parse_config(text), make_shell_mesh(parse_config(text)))
+    assert float(np.min(np.asarray(default.reference.cos_spontaneous))) < 1.0  # from the mesh
+    with pytest.raises(ConfigError, match="bending_anisotropy"):
+        parse_config(text.replace("level = 2\n", "level = 2\nbending_anisotropy = -1.0\n"))
+
+
+@pytest.mark.slow
+def test_emb_buckling_with_a_constant_theta0_starts_from_its_zero_pressure_shape():
+    # level 2, one radius: the Mirheo-style constant theta0 = the mean fold angle leaves
+    # the icosphere not stress-free (the pairs' folds differ from their mean), so the
+    # path starts from the zero-pressure equilibrium (theta0 = 0 too: a flat preference).
+    # Both still buckle between 0.5 and 1.3 x the classical S73.
+    from dpdjax.mechanics import emb
+
+    mean = emb.buckling(2, [3.0], 5, bisections=2, volume_radii=[],
+                        spontaneous_angle="mean")["radii"][0]
+    flat = emb.buckling(2, [3.0], 5, bisections=2, volume_radii=[],
+                        spontaneous_angle=0.0)["radii"][0]
+    for row in (mean, flat):
+        assert row["dp_c"] is not None and 0.5 < row["C_single"] < 1.3, row["C_single"]
+    # the bending pre-stress against the in-plane stiffness is kappa_b / (K_a R^2) ~ 2e-5:
+    # the zero-pressure shape keeps its volume to 1e-3 (measured +3.1e-5 and +2.4e-5)
+    for row in (mean, flat):
+        assert abs(row["zero_pressure"]["V_over_V0"] - 1.0) < 1e-3, row["zero_pressure"]
+    with pytest.raises(ValueError, match="spontaneous_angle"):
+        emb.buckling(2, [3.0], 5, spontaneous_angle="median")

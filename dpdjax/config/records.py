@@ -67,6 +67,14 @@ class ShellConfig(_Section):
     longitudinal_shear: float | None = toml_key(NUMBER, None, None, "mu_L (GV)")
     anisotropic_stiffness: float = toml_key(NUMBER, None, None, "c (GV)")
     bending: float = toml_key(NUMBER, None, "nonnegative", "Kantor kappa_b")
+    bending_anisotropy: float = toml_key(NUMBER, 0.0, "nonnegative",
+                                         "Delta kappa_b: hinge stiffness kappa_b + Delta "
+                                         "kappa_b cos^2 phi, phi the hinge's angle to the "
+                                         "axis (dpdjax.membrane.kantor)")
+    spontaneous_angle: float | None = toml_key(NUMBER, None, None,
+                                               "one theta0 (rad) for every pair, Mirheo's "
+                                               "convention (default: each pair's from the "
+                                               "mesh, S33)")
     hold_axis: bool = toml_key(bool, False, None, "GV: differentiate with m held (S39)")
     mesh: Any = dataclasses.field(default=None, compare=False, repr=False)
 

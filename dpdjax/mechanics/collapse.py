@@ -54,7 +54,7 @@ BRIGHT_WALSBY = (461.0, -1.53)
 NEWTON_RTOL = 1e-8
 """Relative change of dp at which the Newton iteration on lambda(dp) = 0 stops."""
 NEWTON_STEPS = 30
-SHORT_OF_ROOT = 1e-3
+SHORT_OF_ROOT = 0.05
 """Each step aims this fraction short of the predicted root, so that the path stays
 stable (past dp_c the descent solver leaves it for a buckled state)."""
 SOLVE_RTOL = 1e-12
@@ -201,23 +201,17 @@ def _stable_point(problem, params, pressure, state) -> CriticalPoint:
 
 
 def _root_step(point: CriticalPoint, previous) -> float:
-    """The step in dp to the root of F = lambda^2: Newton's from (F, F'), or, with an
-    earlier point ``(dp, lambda)``, the root of the quadratic through both with that
-    slope. F, not lambda: the mesh's imperfection turns the bifurcation into a limit
-    point, where lambda ~ sqrt(dp_c - dp) and F is linear (for a clean bifurcation,
-    lambda linear, the quadratic model takes the curvature of F)."""
-    f, slope = point.eigenvalue**2, 2.0 * point.eigenvalue * point.d_eigenvalue_d_pressure
-    newton = -f / slope
+    """The step in dp to the root of F = lambda^2: Newton's from (F, F') at the first
+    point, then the secant through the last two. F, not lambda: the mesh's imperfection
+    turns the bifurcation into a limit point, where lambda ~ sqrt(dp_c - dp) and F is
+    linear. The secant uses only measured eigenvalues: close to dp_c the soft mode's
+    share of the equilibrium is set by the solver's tolerance, and the exact slope of
+    one state is a poorer guide than two states."""
+    f = point.eigenvalue**2
     if previous is None:
-        return newton
-    h = previous[0] - point.pressure
-    curvature = (previous[1]**2 - f - slope * h) / h**2
-    disc = slope**2 - 4.0 * curvature * f
-    if curvature == 0.0 or disc < 0.0:
-        return newton
-    roots = [(-slope + sgn * np.sqrt(disc)) / (2.0 * curvature) for sgn in (1.0, -1.0)]
-    ahead = [r for r in roots if r > 0.0]
-    return min(ahead) if ahead else newton
+        return -f / (2.0 * point.eigenvalue * point.d_eigenvalue_d_pressure)
+    f_previous = previous[1]**2
+    return -f * (point.pressure - previous[0]) / (f - f_previous)
 
 
 def critical_sensitivities(problem: Problem, params: MembraneParams,

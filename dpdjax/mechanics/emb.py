@@ -48,7 +48,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..membrane import MembraneModel
+from ..membrane import MembraneModel, dihedral_angles
 from ..mesh import icosphere
 from .continuation import continuation
 from .loads import make_load
@@ -61,7 +61,8 @@ from .solve import solve
 from .volume_path import volume_continuation
 
 __all__ = ["CAP_ANGLE", "EQUATOR_BAND", "RADIUS", "VOLUME_STEPS", "VOLUME_STEPS_QUICK",
-           "stretching", "compression", "buckling", "volume_branch", "dimple_start"]
+           "stretching", "compression", "buckling", "volume_branch", "dimple_start",
+           "mean_fold_angle"]
 
 RADIUS = 4.0
 """R_0 of Table S3 in the EMB unit set (r_c): the stretching and compression sphere."""
@@ -175,7 +176,8 @@ def compression(level: int, pressures_rel) -> dict:
 
 def buckling(level: int, radii, steps: int, bisections: int = 5,
              post_buckling: bool = False, volume_steps=VOLUME_STEPS,
-             volume_radii=None, log: Log | None = None) -> dict:
+             volume_radii=None, log: Log | None = None,
+             spontaneous_angle: float | str | None = None) -> dict:
     """Pressure-controlled buckling (eigenvalue dp_c, S73 fit) and the volume-controlled
     branch (module docstring).
 
@@ -190,6 +192,11 @@ def buckling(level: int, radii, steps: int, bisections: int = 5,
       volume_steps: targets of :func:`volume_branch`.
       volume_radii: the radii that get the volume-controlled branch (None: all).
       log: receives a line per step (None: silent).
+      spontaneous_angle: theta0 of S33: None takes each pair's from the mesh (the
+        sphere is stress-free); a number is one theta0 for every pair, as Mirheo's
+        Kantor term takes it (``"mean"``: the mesh's mean fold angle). With a constant
+        theta0 the sphere is not stress-free: the path starts from its zero-pressure
+        equilibrium, whose V/V0 and radius spread are reported (``"zero_pressure"``).
 
     Returns:
       ``{"shell", "radii" (a dict per radius), "fit" (C and the exponent of R; empty
@@ -201,11 +208,27 @@ def buckling(level: int, radii, steps: int, bisections: int = 5,
     for radius in radii:
         t0 = time.time()
         mesh = icosphere(radius, level)
-        problem = make_problem(mesh)
+        theta0 = spontaneous_angle
+        if isinstance(theta0, str):
+            if theta0 != "mean":
+                raise ValueError(f"spontaneous_angle = {theta0!r}; allowed: None, a "
+                                 "number (rad) or 'mean'")
+            theta0 = mean_fold_angle(mesh)
+        problem = make_problem(mesh, spontaneous_angle=theta0)
         p_classical = classical_buckling_pressure(params, radius)
         values = np.linspace(0.5, 1.3, steps) * p_classical
+        initial, zero_pressure = None, None
+        if theta0 is not None:
+            rest = solve(problem, params, make_load(problem))
+            r = np.linalg.norm(rest.positions - rest.positions.mean(0), axis=1)
+            initial = rest.free
+            zero_pressure = {"theta0": float(theta0),
+                             "V_over_V0": rest.volume / mesh.signed_volume(),
+                             "radius_mean_over_R": float(r.mean() / radius),
+                             "radius_spread_over_R": float(r.std() / radius)}
         path = continuation(problem, params, lambda p: make_load(problem, pressure=p),
-                            values, stop_after_buckling=2, bisections=bisections,
+                            values, initial=initial, stop_after_buckling=2,
+                            bisections=bisections,
                             post_buckling=post_buckling, progress=lambda v, s, lam: log(
                                 f"    dp = {v:9.2f}  V/V0 = {s.volume / mesh.signed_volume():.5f}"
                                 f"  lowest eigenvalue {lam:10.3e}  {s.iterations} it"
@@ -222,6 +245,7 @@ def buckling(level: int, radii, steps: int, bisections: int = 5,
             "dp_c": path.critical, "bracket": path.critical_bracket,
             "C_single": None if path.critical is None else path.critical / p_classical,
             "jump_V_over_V0": None if path.jump is None else [j / v0 for j in path.jump],
+            "zero_pressure": zero_pressure,
             "seconds_pressure": time.time() - t0}
         if (volume_radii is None or radius in volume_radii) and path.critical is not None:
             row["volume_control"] = volume_branch(problem, params, path, v0, volume_steps,
@@ -253,6 +277,12 @@ def buckling(level: int, radii, steps: int, bisections: int = 5,
                               "eigenvalue of the augmented Hessian crosses zero "
                               "(bisected); kick along the unstable mode onto the "
                               "post-buckled branch"}
+
+
+def mean_fold_angle(mesh) -> float:
+    """The mean signed fold angle theta of the mesh's pairs (S33's theta0 if constant)."""
+    cos_t, sin_t = (np.asarray(a) for a in dihedral_angles(mesh.vertices, mesh.dihedrals))
+    return float(np.mean(np.arctan2(sin_t, cos_t)))
 
 
 def dimple_start(problem, positions, volume, mode):

@@ -77,7 +77,9 @@ _UNBALANCED = 1e-2
 """A pin reaction above 1e-2 of the load scale means an unbalanced load (a net force or
 torque on a free shell). Below it, a reaction is legitimate: dead forces on a deforming
 shell acquire a torque about the pins of order strain x load (the shell would turn a
-little if free); it is reported in ``Equilibrium.pin_reaction``."""
+little if free); it is reported in ``Equilibrium.pin_reaction``. A reaction within the
+force tolerance is round-off whatever the load (an unloaded shell with a pre-stress,
+e.g. a constant Kantor theta0 on a sphere, has a load scale of 0)."""
 _ON_FAILURE = ("raise", "warn", "return")
 
 
@@ -228,7 +230,7 @@ def equilibrium_at(problem, params, load, free, tolerance, iterations,
     pins = reactions.reshape(-1)[problem.pin_index]
     pin_reaction = float(np.max(np.abs(pins), initial=0.0))
     converged = bool(np.isfinite(residual) and residual <= tol)
-    if converged and pin_reaction > _UNBALANCED * scale:
+    if converged and pin_reaction > _UNBALANCED * scale + tol:
         converged = False
         message = (f"the load is not balanced: the rigid-body pins carry a reaction of "
                    f"{pin_reaction:.3e} (load scale {scale:.3e}); a free shell needs a "
