@@ -20,6 +20,10 @@ ready for `dpdjax.fit.minimize`; ``measure(values)`` gives the measured quantiti
   minimiser. They need float64 (``jax.config.update("jax_enable_x64", True)`` before
   building a case): the small-strain loads sit ~1e6 above the float64 force round-off
   and would be lost in float32's; a case refuses to build without it.
+* `CollapseCase` (issue 19): the collapse pressure of GVs of several diameters
+  against a law p_c(d) (default Bright & Walsby's), loss sum (ln p_c / target)^2; the
+  gradient by implicit differentiation of each critical point
+  (`dpdjax.mechanics.collapse.critical_sensitivities`).
 * `DynamicShellCase`: a shell in DPD water (the coupled run, `dpdjax.runner`) under a
   ``pressure`` load; the loss compares its volume, averaged over a time window and an
   ensemble of seeds, with the same observable measured with other seeds at the target
@@ -31,6 +35,7 @@ ready for `dpdjax.fit.minimize`; ``measure(values)`` gives the measured quantiti
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 
 import jax
@@ -44,7 +49,8 @@ from .geometry import enclosed_volume
 from .membrane import MembraneModel, MembraneParams
 from .mesh import gas_vesicle, sheet
 
-__all__ = ["SheetCase", "NonlinearSheetCase", "GasVesicleCase", "DynamicShellCase",
+__all__ = ["SheetCase", "NonlinearSheetCase", "GasVesicleCase", "CollapseCase",
+           "DynamicShellCase",
            "params_with", "require_x64", "sheet_moduli_for"]
 
 
@@ -344,6 +350,67 @@ class GasVesicleCase(_EquilibriumCase):
 
         self.experiments = [_Experiment(free, load_stretch, measure_stretch),
                             _Experiment(held, load_twist, measure_twist)]
+
+
+class CollapseCase:
+    """Fit the GV wall so that its collapse pressure follows a law p_c(d).
+
+    Args:
+      targets: ``{"<d>": p_c in MPa}`` by diameter in nm (empty: Bright & Walsby's law
+        at ``diameters``).
+      base: the wall's parameters not fitted (default Table S3's,
+        :func:`~dpdjax.mechanics.collapse.gv_wall`).
+      diameters: the GV diameters (nm) when ``targets`` is empty.
+      edge_length: the mesh edge at d = 140 nm (r_c), scaled with d.
+      height_nm, cone_height_nm: the GVs' height and cone height.
+    """
+
+    def __init__(self, targets: Mapping, base: MembraneParams, *,
+                 diameters=(85.0, 100.0, 140.0, 200.0, 250.0), edge_length=0.8,
+                 height_nm=500.0, cone_height_nm=75.0):
+        from .mechanics import collapse, gv as gv_mechanics, shells
+        require_x64("CollapseCase")
+        self._collapse = collapse
+        self.base = base
+        if targets:
+            self.targets = {float(d): float(p) for d, p in targets.items()}
+        else:
+            self.targets = {float(d): float(collapse.bright_walsby(d)) for d in diameters}
+        self.shells = {}
+        for d in self.targets:
+            geo, _ = collapse.gv_wall(d, height_nm, cone_height_nm)
+            mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"],
+                               edge_length=edge_length * d / 140.0)
+            problem = qs.make_problem(mesh, model=gv_mechanics.MODEL)
+            guess = shells.donnell_buckling_pressure(base, geo["radius"],
+                                                     geo["cylinder_height"])["pressure"]
+            self.shells[d] = {"problem": problem, "guess": guess}
+
+    def _points(self, values: Mapping) -> dict:
+        params = params_with(self.base, values)
+        points = {}
+        for d, shell in self.shells.items():
+            point = self._collapse.critical_pressure(shell["problem"], params, shell["guess"])
+            shell["guess"] = point.pressure          # warm start for the next evaluation
+            points[d] = (point, params)
+        return points
+
+    def measure(self, values: Mapping) -> dict:
+        """``{"p_c_<d>nm": MPa}``."""
+        return {f"p_c_{d:g}nm": self._collapse.to_mpa(pt.pressure)
+                for d, (pt, _) in self._points(values).items()}
+
+    def value_and_grad(self, values: Mapping):
+        """``(sum_d ln(p_c / target)^2, {name: dloss/dname})``."""
+        total, grad = 0.0, {k: 0.0 for k in values}
+        for d, (point, params) in self._points(values).items():
+            residual = math.log(self._collapse.to_mpa(point.pressure) / self.targets[d])
+            total += residual**2
+            sens = self._collapse.critical_sensitivities(
+                self.shells[d]["problem"], params, point)["d_pressure_d_params"]
+            for k in values:
+                grad[k] += 2.0 * residual * getattr(sens, k) / point.pressure
+        return total, grad
 
 
 class DynamicShellCase:

@@ -119,7 +119,7 @@ def main(argv=None) -> None:
                             "r_c = 35 nm, f_scale = 0.079)"}
     (out / "gv_collapse.json").write_text(json.dumps(jsonable(report), indent=1))
     plot(rows, convergence, out / "gv_collapse.png")
-    print(f"| d (nm) | vertices | p_c (MPa) | Donnell | law | n, m |")
+    print("| d (nm) | vertices | p_c (MPa) | Donnell | law | n, m |")
     print("|---|---|---|---|---|---|")
     for r in rows + [c for c in convergence if c not in rows]:
         print(f"| {r['diameter_nm']:.0f} | {r['vertices']} | {r['p_c_MPa']:.4f} | "

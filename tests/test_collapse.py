@@ -147,3 +147,17 @@ def test_emb_buckling_with_a_constant_theta0_starts_from_its_zero_pressure_shape
         assert abs(row["zero_pressure"]["V_over_V0"] - 1.0) < 1e-3, row["zero_pressure"]
     with pytest.raises(ValueError, match="spontaneous_angle"):
         emb.buckling(2, [3.0], 5, spontaneous_angle="median")
+
+
+def test_fit_config_has_the_collapse_case():
+    import tomllib
+    from pathlib import Path
+
+    from dpdjax.commands.fit import FitConfigError, build_case, load_fit_config
+
+    path = Path(__file__).parents[1] / "configs" / "fit_gv_collapse.toml"
+    assert load_fit_config(path).fit.case == "gv_collapse"
+    raw = tomllib.loads(path.read_text())
+    raw["case"]["edge"] = 0.5
+    with pytest.raises(FitConfigError, match="edge"):
+        build_case(raw)

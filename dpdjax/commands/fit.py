@@ -4,6 +4,7 @@ The config is TOML (see ``configs/fit_*.toml``)::
 
     [fit]
     case = "sheet"            # "sheet" (S3.1), "nonlinear" (S9 a3/a4), "gv" (S3.3),
+                              # "gv_collapse" (GV collapse pressure vs diameter),
                               # "dynamic" (a shell in DPD water under a pressure ramp)
     free = ["area_modulus", ...]   # MembraneParams fields to fit
     log_space = true          # fit log(p): keeps moduli positive
@@ -36,7 +37,7 @@ from typing import Any
 from ..config import (NUMBER, REQUIRED, ConfigError, KeySpec, check_section, check_sections,
                       check_value, parse_toml, read_text, toml_key)
 
-_CASES = ("sheet", "nonlinear", "gv", "dynamic")
+_CASES = ("sheet", "nonlinear", "gv", "gv_collapse", "dynamic")
 _SECTIONS = ("fit", "start", "base", "targets", "case", "bounds")
 
 
@@ -189,6 +190,11 @@ def build_case(config: FitConfig | Mapping, base_dir=None):
             "N/m")
         targets = {"E_l": el, "G": table["longitudinal_shear"].model, **targets}
         case = _construct(fit_cases.GasVesicleCase, options, targets, base)
+        return case, case.measure
+    if kind == "gv_collapse":
+        from ..mechanics.collapse import gv_wall
+        base = gv_wall(140.0)[1]._replace(**config.base)
+        case = _construct(fit_cases.CollapseCase, options, targets, base)
         return case, case.measure
     # the coupled run: [case] system names its config (relative to the fit config);
     # [base] overrides the shell's membrane parameters, [targets] are the truth

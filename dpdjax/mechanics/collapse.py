@@ -54,6 +54,13 @@ BRIGHT_WALSBY = (461.0, -1.53)
 NEWTON_RTOL = 1e-8
 """Relative change of dp at which the Newton iteration on lambda(dp) = 0 stops."""
 NEWTON_STEPS = 30
+LAMBDA_FLOOR = 1e-4
+"""The approach also stops when lambda has fallen below this fraction of its value at
+the bracket: with lambda ~ sqrt(dp_c - dp), dp is then within 1e-8 of the bracket's
+distance from dp_c, and closer still the soft mode's share of each equilibrium is set
+by the solver's tolerance (lambda stalls)."""
+STALL = 0.9
+"""A step that lowers lambda by less than 10 % has stalled (see LAMBDA_FLOOR)."""
 SHORT_OF_ROOT = 0.05
 """Each step aims this fraction short of the predicted root, so that the path stays
 stable (past dp_c the descent solver leaves it for a buckled state)."""
@@ -168,9 +175,10 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
         if log is not None:
             log(f"    dp = {p:.12g}  lambda = {point.eigenvalue:.3e} (next "
                 f"{point.second:.3e})  predicted dp_c = {p + step:.12g}")
-        if abs(step) <= NEWTON_RTOL * abs(p):
+        if abs(step) <= NEWTON_RTOL * abs(p) or point.eigenvalue < LAMBDA_FLOOR * history[0][1]:
             point.pressure, point.newton = p + step, history
             return point
+        predicted = p + step
         for _ in range(NEWTON_STEPS):          # aim a hair short of the predicted root
             trial_p = p + (1.0 - SHORT_OF_ROOT) * step
             trial = solve(problem, params, make_load(problem, pressure=trial_p), state.free,
@@ -182,6 +190,11 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
             step *= 0.5                        # overshot, or left the path: shorter
         else:
             break
+        if candidate.eigenvalue > STALL * point.eigenvalue:
+            # lambda stalls: the soft mode's share of the state is round-off now; the
+            # last prediction made from states that still resolved it is the answer
+            point.pressure, point.newton = predicted, history
+            return point
         previous = (p, point.eigenvalue)
         p, state, point = trial_p, trial, candidate
         history.append((p, point.eigenvalue))
