@@ -15,6 +15,7 @@ Writes ``out/gv_collapse/gv_collapse.json`` and ``.png``.
 
     .venv/bin/python experiments/gv_collapse.py [--quick] [--edge 0.5]
         [--diameters 85 100 140 200 250] [--edges 0.8 0.6 0.5] [--anisotropy 0]
+    .venv/bin/python experiments/gv_collapse.py --replot MAIN.json [OTHER.json ...]
 """
 
 from __future__ import annotations
@@ -48,6 +49,12 @@ def one(diameter_nm: float, edge: float, anisotropy: float, log) -> dict:
     point = collapse.critical_pressure(problem, params, donnell["pressure"], log=log)
     sens = collapse.critical_sensitivities(problem, params, point)["d_pressure_d_params"]
     mode = collapse.mode_numbers(mesh, problem, point.mode)
+    disp = np.zeros(problem.n_vertices * 3)
+    disp[problem.free_index] = point.mode
+    disp = disp.reshape(-1, 3)
+    x = mesh.vertices
+    phi = np.arctan2(x[:, 1], x[:, 0])
+    radial = disp[:, 0] * np.cos(phi) + disp[:, 1] * np.sin(phi)
     row = {"diameter_nm": diameter_nm, "edge": edge, "vertices": mesh.n_vertices,
            "bending_anisotropy": anisotropy,
            "p_c_model": point.pressure, "p_c_MPa": collapse.to_mpa(point.pressure),
@@ -56,6 +63,8 @@ def one(diameter_nm: float, edge: float, anisotropy: float, log) -> dict:
            "bright_walsby_MPa": float(collapse.bright_walsby(diameter_nm)),
            "mode": mode, "dp_c_d_bending": sens.bending,
            "dp_c_d_bending_anisotropy": sens.bending_anisotropy,
+           "mode_map": {"phi": phi.tolist(), "z": x[:, 2].tolist(),
+                        "radial": (radial / np.max(np.abs(radial))).tolist()},
            "seconds": time.time() - t0}
     log(f"d = {diameter_nm} nm, edge {edge}: p_c = {row['p_c_MPa']:.4f} MPa (Donnell "
         f"{row['donnell_MPa']:.4f}, law {row['bright_walsby_MPa']:.4f}), n = {mode['n']}, "
@@ -63,27 +72,45 @@ def one(diameter_nm: float, edge: float, anisotropy: float, log) -> dict:
     return row
 
 
-def plot(rows, convergence, path: Path) -> None:
+def plot(rows, convergence, path: Path, overlays=()) -> None:
+    """p_c(d) with Donnell and the law (and ``overlays``: other runs' rows, e.g. the
+    anisotropic model); the mesh convergence at 140 nm; the 140 nm buckling mode."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     d = np.array([r["diameter_nm"] for r in rows])
     grid = np.geomspace(70, 300, 50)
     ax = axes[0]
     ax.loglog(grid, collapse.bright_walsby(grid), "k-", label="Bright & Walsby 461 d^-1.53")
-    ax.loglog(d, [r["p_c_MPa"] for r in rows], "o", label="dpdjax quasi-static")
+    ax.loglog(d, [r["p_c_MPa"] for r in rows], "o",
+              label=f"quasi-static, Delta kappa_b = {rows[0]['bending_anisotropy']:g}")
     ax.loglog(d, [r["donnell_MPa"] for r in rows], "s--", mfc="none", label="Donnell")
-    for r in rows:
+    for extra in overlays:
+        ax.loglog([r["diameter_nm"] for r in extra], [r["p_c_MPa"] for r in extra], "D",
+                  label=f"quasi-static, Delta kappa_b = {extra[0]['bending_anisotropy']:g}")
+    for r in rows + [r for extra in overlays for r in extra]:
         ax.annotate(f"n={r['mode']['n']}", (r["diameter_nm"], r["p_c_MPa"]), fontsize=7)
     ax.set(xlabel="diameter d (nm)", ylabel="critical pressure (MPa)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     ax = axes[1]
     if convergence:
-        ax.plot([r["vertices"] for r in convergence], [r["p_c_MPa"] for r in convergence], "o-")
-        ax.set(xscale="log", xlabel="vertices", ylabel="p_c at 140 nm (MPa)",
+        ax.plot([1000 / r["vertices"] for r in convergence],
+                [r["p_c_MPa"] for r in convergence], "o-")
+        ax.axhline(convergence[0]["donnell_MPa"], color="k", ls="--", label="Donnell")
+        ax.set(xlabel="1000 / vertices", ylabel="p_c at 140 nm (MPa)", xlim=(0, None),
                title="mesh convergence")
+        ax.legend(fontsize=7)
+    ax = axes[2]
+    shown = [r for r in rows + convergence if "mode_map" in r and r["diameter_nm"] == 140]
+    if shown:
+        r = max(shown, key=lambda r: r["vertices"])
+        m = r["mode_map"]
+        sc = ax.scatter(m["phi"], m["z"], c=m["radial"], cmap="RdBu", s=8, vmin=-1, vmax=1)
+        fig.colorbar(sc, ax=ax, label="radial displacement (mode, normalised)")
+        ax.set(xlabel="phi (rad)", ylabel="z (r_c)",
+               title=f"buckling mode, 140 nm: n = {r['mode']['n']}, m = {r['mode']['m']}")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
@@ -99,13 +126,28 @@ def main(argv=None) -> None:
                     help="the mesh-convergence series at 140 nm")
     ap.add_argument("--anisotropy", type=float, default=0.0, help="Delta kappa_b (k_BT0)")
     ap.add_argument("--out", default="out/gv_collapse")
+    ap.add_argument("--replot", nargs="+", metavar="JSON",
+                    help="no runs: plot these reports (the first the main series, the "
+                         "others overlaid)")
     args = ap.parse_args(argv)
+    if args.replot:
+        reports = [json.loads(Path(p).read_text()) for p in args.replot]
+        rows = reports[0]["rows"]
+        convergence = [r for rep in reports for r in rep["convergence"] + rep["rows"]
+                       if r["diameter_nm"] == 140]
+        convergence = sorted({r["vertices"]: r for r in convergence
+                              if r["bending_anisotropy"] == rows[0]["bending_anisotropy"]}
+                             .values(), key=lambda r: r["vertices"])
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        plot(rows, convergence, Path(args.out) / "gv_collapse.png",
+             [rep["rows"] for rep in reports[1:]])
+        return
     if args.quick:
         args.edge, args.diameters, args.edges = 0.8, [100, 140, 200], []
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = [one(d, args.edge, args.anisotropy, print) for d in args.diameters]
-    convergence = [r for r in rows if r["diameter_nm"] == 140 and r["edge"] in args.edges]
+    convergence = [r for r in rows if r["diameter_nm"] == 140]
     convergence += [one(140, e, args.anisotropy, print) for e in args.edges
                     if not any(r["edge"] == e for r in convergence)]
     convergence.sort(key=lambda r: r["vertices"])

@@ -43,7 +43,7 @@ from ..membrane import MembraneParams
 from .continuation import continuation
 from .loads import make_load
 from .problem import Problem
-from .solve import Equilibrium, solve
+from .solve import Equilibrium, NotConvergedError, solve
 
 __all__ = ["BRIGHT_WALSBY", "bright_walsby", "gv_wall", "to_mpa", "CriticalPoint",
            "critical_pressure", "critical_sensitivities", "mode_numbers"]
@@ -153,13 +153,22 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
 
     Raises:
       RuntimeError: no instability up to ``stop x guess``, or Newton did not converge.
+      NotConvergedError: unstable already at ``start x guess / 64`` (each time the first
+        load is unstable, the bracket moves down to ``[start / 4, start]``).
     """
-    values = np.linspace(start, stop, steps) * guess
     progress = None if log is None else (
         lambda v, s, lam: log(f"    dp = {v:10.4f}  lowest eigenvalue {lam:11.4e}"))
-    path = continuation(problem, params, lambda p: make_load(problem, pressure=p), values,
-                        bisections=3, post_buckling=False,
-                        solve_kwargs={"rtol": SOLVE_RTOL}, progress=progress)
+    for attempt in range(4):          # a guess far above dp_c: start lower
+        values = np.linspace(start, stop, steps) * guess
+        try:
+            path = continuation(problem, params, lambda p: make_load(problem, pressure=p),
+                                values, bisections=3, post_buckling=False,
+                                solve_kwargs={"rtol": SOLVE_RTOL}, progress=progress)
+            break
+        except NotConvergedError:
+            if attempt == 3:
+                raise
+            start, stop = start / 4, start
     if path.critical is None:
         raise RuntimeError(f"critical_pressure: stable up to dp = {values[-1]:g} "
                            f"({stop} x the guess {guess:g}); raise stop")
