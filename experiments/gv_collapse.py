@@ -140,7 +140,8 @@ def main(argv=None) -> None:
                              .values(), key=lambda r: r["vertices"])
         Path(args.out).mkdir(parents=True, exist_ok=True)
         plot(rows, convergence, Path(args.out) / "gv_collapse.png",
-             [rep["rows"] for rep in reports[1:]])
+             [rep["rows"] for rep in reports[1:]     # same wall: convergence points only
+              if rep["rows"][0]["bending_anisotropy"] != rows[0]["bending_anisotropy"]])
         return
     if args.quick:
         args.edge, args.diameters, args.edges = 0.8, [100, 140, 200], []
