@@ -154,7 +154,8 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
     Raises:
       RuntimeError: no instability up to ``stop x guess``, or Newton did not converge.
       NotConvergedError: unstable already at ``start x guess / 64`` (each time the first
-        load is unstable, the bracket moves down to ``[start / 4, start]``).
+        load is unstable or not solved from the reference shape, the bracket starts 4x
+        lower, with 4 more steps).
     """
     progress = None if log is None else (
         lambda v, s, lam: log(f"    dp = {v:10.4f}  lowest eigenvalue {lam:11.4e}"))
@@ -165,10 +166,10 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
                                 values, bisections=3, post_buckling=False,
                                 solve_kwargs={"rtol": SOLVE_RTOL}, progress=progress)
             break
-        except NotConvergedError:
+        except NotConvergedError:          # unstable, or unsolved from the reference
             if attempt == 3:
                 raise
-            start, stop = start / 4, start
+            start, steps = start / 4, steps + 4
     if path.critical is None:
         raise RuntimeError(f"critical_pressure: stable up to dp = {values[-1]:g} "
                            f"({stop} x the guess {guess:g}); raise stop")
