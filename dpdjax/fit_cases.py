@@ -382,18 +382,18 @@ class CollapseCase:
             mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"],
                                edge_length=edge_length * d / 140.0)
             problem = qs.make_problem(mesh, model=gv_mechanics.MODEL)
-            self.shells[d] = {"problem": problem, "geometry": geo, "guess": None}
+            self.shells[d] = {"problem": problem, "geometry": geo}
         self._donnell = shells.donnell_buckling_pressure
 
     def _points(self, values: Mapping) -> dict:
         params = params_with(self.base, values)
         points = {}
         for d, shell in self.shells.items():
+            # Donnell's estimate at these parameters (the solver stays within 0.6-3x of
+            # it): a warm start from the previous p_c fails after a long step in theta
             geo = shell["geometry"]
-            guess = shell["guess"] or self._donnell(params, geo["radius"],
-                                                    geo["cylinder_height"])["pressure"]
+            guess = self._donnell(params, geo["radius"], geo["cylinder_height"])["pressure"]
             point = self._collapse.critical_pressure(shell["problem"], params, guess)
-            shell["guess"] = point.pressure          # warm start for the next evaluation
             points[d] = (point, params)
         return points
 
