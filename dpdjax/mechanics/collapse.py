@@ -60,7 +60,8 @@ the bracket: with lambda ~ sqrt(dp_c - dp), dp is then within 1e-8 of the bracke
 distance from dp_c, and closer still the soft mode's share of each equilibrium is set
 by the solver's tolerance (lambda stalls)."""
 STALL = 0.9
-"""A step that lowers lambda by less than 10 % has stalled (see LAMBDA_FLOOR)."""
+"""A full step (95 % of the way to the predicted root) that lowers lambda by less than
+10 % has stalled (see LAMBDA_FLOOR): with lambda ~ sqrt(dp_c - dp) it should fall ~4x."""
 SHORT_OF_ROOT = 0.05
 """Each step aims this fraction short of the predicted root, so that the path stays
 stable (past dp_c the descent solver leaves it for a buckled state)."""
@@ -140,7 +141,8 @@ def _eigenpairs(problem, params, load, free):
 def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
                       start: float = 0.6, stop: float = 3.0, steps: int = 10,
                       log=None) -> CriticalPoint:
-    """dp_c located to round-off (module docstring).
+    """dp_c located to ``NEWTON_RTOL``, or as closely as lambda resolves it (module
+    docstring; ``LAMBDA_FLOOR``, ``STALL``).
 
     Args:
       problem: a closed shell (``make_problem``), float64.
@@ -188,7 +190,7 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
         if abs(step) <= NEWTON_RTOL * abs(p) or point.eigenvalue < LAMBDA_FLOOR * history[0][1]:
             point.pressure, point.newton = p + step, history
             return point
-        predicted = p + step
+        predicted, halved = p + step, False
         for _ in range(NEWTON_STEPS):          # aim a hair short of the predicted root
             trial_p = p + (1.0 - SHORT_OF_ROOT) * step
             trial = solve(problem, params, make_load(problem, pressure=trial_p), state.free,
@@ -197,10 +199,10 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
                 candidate = _stable_point(problem, params, trial_p, trial)
                 if 0.0 < candidate.eigenvalue < point.eigenvalue:
                     break
-            step *= 0.5                        # overshot, or left the path: shorter
+            step, halved = 0.5 * step, True    # overshot, or left the path: shorter
         else:
             break
-        if candidate.eigenvalue > STALL * point.eigenvalue:
+        if not halved and candidate.eigenvalue > STALL * point.eigenvalue:
             # lambda stalls: the soft mode's share of the state is round-off now; the
             # last prediction made from states that still resolved it is the answer
             point.pressure, point.newton = predicted, history
