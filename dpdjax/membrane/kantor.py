@@ -23,8 +23,8 @@ at +-30 deg to the axis):
 * axial bending (curvature along m): D_z = (sqrt 3 / 2) kappa_b, whatever Delta
   kappa_b (the ring hinges, phi = 90 deg, carry it alone).
 
-``tests/test_membrane.py`` measures both on a bent lattice
-(:func:`dpdjax.mechanics.shells.hinge_rigidities`).
+``tests/test_collapse.py`` measures both on a bent lattice
+(:func:`dpdjax.mechanics.shells.kantor_rigidities`).
 
 Written as ``1 - cos(theta) cos(theta0) - sin(theta) sin(theta0)`` with the signed sine
 of :func:`dpdjax.membrane.reference.dihedral_angles`, so no arccos/atan2 (whose
