@@ -46,6 +46,7 @@ import scipy.sparse.linalg
 from . import elastic, quasistatic as qs
 from .fit import make_equilibrium_gradient
 from .geometry import enclosed_volume
+from .mechanics import collapse, gv as gv_mechanics, shells
 from .membrane import MembraneModel, MembraneParams
 from .mesh import gas_vesicle, sheet
 
@@ -368,9 +369,7 @@ class CollapseCase:
     def __init__(self, targets: Mapping, base: MembraneParams, *,
                  diameters=(85.0, 100.0, 140.0, 200.0, 250.0), edge_length=0.8,
                  height_nm=500.0, cone_height_nm=75.0):
-        from .mechanics import collapse, gv as gv_mechanics, shells
         require_x64("CollapseCase")
-        self._collapse = collapse
         self.base = base
         if targets:
             self.targets = {float(d): float(p) for d, p in targets.items()}
@@ -383,7 +382,6 @@ class CollapseCase:
                                edge_length=edge_length * d / 140.0)
             problem = qs.make_problem(mesh, model=gv_mechanics.MODEL)
             self.shells[d] = {"problem": problem, "geometry": geo}
-        self._donnell = shells.donnell_buckling_pressure
 
     def _points(self, values: Mapping) -> dict:
         params = params_with(self.base, values)
@@ -392,23 +390,24 @@ class CollapseCase:
             # Donnell's estimate at these parameters (the solver stays within 0.6-3x of
             # it): a warm start from the previous p_c fails after a long step in theta
             geo = shell["geometry"]
-            guess = self._donnell(params, geo["radius"], geo["cylinder_height"])["pressure"]
-            point = self._collapse.critical_pressure(shell["problem"], params, guess)
+            guess = shells.donnell_buckling_pressure(params, geo["radius"],
+                                                     geo["cylinder_height"])["pressure"]
+            point = collapse.critical_pressure(shell["problem"], params, guess)
             points[d] = (point, params)
         return points
 
     def measure(self, values: Mapping) -> dict:
         """``{"p_c_<d>nm": MPa}``."""
-        return {f"p_c_{d:g}nm": self._collapse.to_mpa(pt.pressure)
+        return {f"p_c_{d:g}nm": collapse.to_mpa(pt.pressure)
                 for d, (pt, _) in self._points(values).items()}
 
     def value_and_grad(self, values: Mapping):
         """``(sum_d ln(p_c / target)^2, {name: dloss/dname})``."""
         total, grad = 0.0, {k: 0.0 for k in values}
         for d, (point, params) in self._points(values).items():
-            residual = math.log(self._collapse.to_mpa(point.pressure) / self.targets[d])
+            residual = math.log(collapse.to_mpa(point.pressure) / self.targets[d])
             total += residual**2
-            sens = self._collapse.critical_sensitivities(
+            sens = collapse.critical_sensitivities(
                 self.shells[d]["problem"], params, point)["d_pressure_d_params"]
             for k in values:
                 grad[k] += 2.0 * residual * getattr(sens, k) / point.pressure

@@ -49,12 +49,7 @@ def one(diameter_nm: float, edge: float, anisotropy: float, log) -> dict:
     point = collapse.critical_pressure(problem, params, donnell["pressure"], log=log)
     sens = collapse.critical_sensitivities(problem, params, point)["d_pressure_d_params"]
     mode = collapse.mode_numbers(mesh, problem, point.mode)
-    disp = np.zeros(problem.n_vertices * 3)
-    disp[problem.free_index] = point.mode
-    disp = disp.reshape(-1, 3)
-    x = mesh.vertices
-    phi = np.arctan2(x[:, 1], x[:, 0])
-    radial = disp[:, 0] * np.cos(phi) + disp[:, 1] * np.sin(phi)
+    phi, z, radial = collapse.radial_mode(mesh, problem, point.mode)
     row = {"diameter_nm": diameter_nm, "edge": edge, "vertices": mesh.n_vertices,
            "bending_anisotropy": anisotropy,
            "p_c_model": point.pressure, "p_c_MPa": collapse.to_mpa(point.pressure),
@@ -63,7 +58,7 @@ def one(diameter_nm: float, edge: float, anisotropy: float, log) -> dict:
            "bright_walsby_MPa": float(collapse.bright_walsby(diameter_nm)),
            "mode": mode, "dp_c_d_bending": sens.bending,
            "dp_c_d_bending_anisotropy": sens.bending_anisotropy,
-           "mode_map": {"phi": phi.tolist(), "z": x[:, 2].tolist(),
+           "mode_map": {"phi": phi.tolist(), "z": z.tolist(),
                         "radial": (radial / np.max(np.abs(radial))).tolist()},
            "seconds": time.time() - t0}
     log(f"d = {diameter_nm} nm, edge {edge}: p_c = {row['p_c_MPa']:.4f} MPa (Donnell "

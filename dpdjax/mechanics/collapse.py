@@ -43,10 +43,11 @@ from ..membrane import MembraneParams
 from .continuation import continuation
 from .loads import make_load
 from .problem import Problem
+from .shells import gv_geometry, gv_params
 from .solve import Equilibrium, NotConvergedError, solve
 
 __all__ = ["BRIGHT_WALSBY", "bright_walsby", "gv_wall", "to_mpa", "CriticalPoint",
-           "critical_pressure", "critical_sensitivities", "mode_numbers"]
+           "critical_pressure", "critical_sensitivities", "radial_mode", "mode_numbers"]
 
 BRIGHT_WALSBY = (461.0, -1.53)
 """Bright & Walsby, Microbiology 145, 2769 (1999): p_c = 461 d^-1.53 MPa, d in nm."""
@@ -92,17 +93,10 @@ def gv_wall(diameter_nm: float, height_nm: float = 500.0, cone_height_nm: float 
     if not height_nm > 2 * cone_height_nm:
         raise ValueError(f"gv_wall: height_nm = {height_nm}; allowed: > 2 x cone_height_nm "
                          f"= {2 * cone_height_nm}")
-    table = units.gv_parameters(units.GVInputs(diameter=diameter_nm * 1e-9,
-                                               height=height_nm * 1e-9,
-                                               cone_height=cone_height_nm * 1e-9))
-    params = MembraneParams(
-        area_modulus=table["area_modulus"].model, shear_modulus=table["shear_modulus"].model,
-        longitudinal_shear=table["longitudinal_shear"].model,
-        anisotropic_stiffness=table["anisotropic_stiffness"].model,
-        bending=table["bending"].model, bending_anisotropy=float(bending_anisotropy))
-    d, h, hc = (table[k].model for k in ("diameter", "height", "cone_height"))
-    return ({"diameter": d, "height": h, "cone_height": hc, "radius": d / 2,
-             "cylinder_height": h - 2 * hc}, params)
+    inputs = units.GVInputs(diameter=diameter_nm * 1e-9, height=height_nm * 1e-9,
+                            cone_height=cone_height_nm * 1e-9)
+    params = gv_params(inputs)._replace(bending_anisotropy=float(bending_anisotropy))
+    return gv_geometry(inputs), params
 
 
 def to_mpa(pressure_model: float, unit_set: units.UnitSet = units.GV_UNITS) -> float:
@@ -120,7 +114,7 @@ class CriticalPoint:
       eigenvalue: the lowest Hessian eigenvalue there (> 0, ~0).
       mode: ``[m]`` its unit eigenvector on the free DOFs (the buckling mode).
       second: the next eigenvalue (the lobe's partner, split by the mesh).
-      d_eigenvalue_d_pressure: d lambda / d dp at dp_c (negative).
+      d_eigenvalue_d_pressure: d lambda / d dp at ``state`` (negative).
       newton: ``[(dp, lambda)]`` of the stable points of the approach.
     """
 
@@ -180,7 +174,7 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
     p = lo
     state = solve(problem, params, make_load(problem, pressure=p),
                   stable[-1].free if stable else None, rtol=SOLVE_RTOL)
-    point = _stable_point(problem, params, p, state)
+    point = _stable_point(problem, params, p, state, slope=True)
     history, previous = [(p, point.eigenvalue)], None
     for _ in range(NEWTON_STEPS):
         step = _root_step(point, previous)
@@ -188,8 +182,7 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
             log(f"    dp = {p:.12g}  lambda = {point.eigenvalue:.3e} (next "
                 f"{point.second:.3e})  predicted dp_c = {p + step:.12g}")
         if abs(step) <= NEWTON_RTOL * abs(p) or point.eigenvalue < LAMBDA_FLOOR * history[0][1]:
-            point.pressure, point.newton = p + step, history
-            return point
+            return _answer(problem, params, point, p + step, history)
         predicted, halved = p + step, False
         for _ in range(NEWTON_STEPS):          # aim a hair short of the predicted root
             trial_p = p + (1.0 - SHORT_OF_ROOT) * step
@@ -205,8 +198,7 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
         if not halved and candidate.eigenvalue > STALL * point.eigenvalue:
             # lambda stalls: the soft mode's share of the state is round-off now; the
             # last prediction made from states that still resolved it is the answer
-            point.pressure, point.newton = predicted, history
-            return point
+            return _answer(problem, params, point, predicted, history)
         previous = (p, point.eigenvalue)
         p, state, point = trial_p, trial, candidate
         history.append((p, point.eigenvalue))
@@ -214,14 +206,24 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
                        f"{NEWTON_RTOL:g} in {NEWTON_STEPS} steps: {history}")
 
 
-def _stable_point(problem, params, pressure, state) -> CriticalPoint:
-    """The eigenpairs and d lambda / d dp at a stable equilibrium on the path."""
+def _stable_point(problem, params, pressure, state, slope: bool = False) -> CriticalPoint:
+    """The eigenpairs at a stable equilibrium on the path, and with ``slope`` d lambda /
+    d dp (an adjoint solve: only the first step and the answer need it)."""
     values, vectors = _eigenpairs(problem, params, make_load(problem, pressure=pressure),
                                   state.free)
     point = CriticalPoint(pressure, state, float(values[0]), vectors[:, 0],
                           float(values[1]), np.nan, [])
-    point.d_eigenvalue_d_pressure = critical_sensitivities(
+    if slope:
+        point.d_eigenvalue_d_pressure = critical_sensitivities(
+            problem, params, point)["d_eigenvalue_d_pressure"]
+    return point
+
+
+def _answer(problem, params, point: CriticalPoint, pressure, history) -> CriticalPoint:
+    """``point`` (the last stable state) reporting ``pressure`` as dp_c, with its slope."""
+    point.d_eigenvalue_d_pressure = critical_sensitivities(     # at the state's dp
         problem, params, point)["d_eigenvalue_d_pressure"]
+    point.pressure, point.newton = pressure, history
     return point
 
 
@@ -277,25 +279,30 @@ def critical_sensitivities(problem: Problem, params: MembraneParams,
             "cubic": float(abs(vn @ rhs) / max(np.linalg.norm(rhs), 1e-300))}
 
 
-def mode_numbers(mesh, problem: Problem, mode, load=None) -> dict:
-    """The circumferential wave number n and the axial half-wave count m of a GV mode.
-
-    The radial part of the mode at each cylinder vertex (|z| < H_cyl / 2 - one ring), its
-    angular Fourier power by n over the whole cylinder (n from the largest), and m the
-    number of sign changes + 1 along z of that harmonic's amplitude per ring (rings by
-    rounding z to the ring spacing).
-    """
-    load = load or make_load(problem)
+def radial_mode(mesh, problem: Problem, mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(phi, z, radial)`` of every vertex: the radial part of a mode on the free DOFs
+    (the fixed DOFs carry none), about the z axis."""
     disp = np.zeros(problem.n_vertices * 3)
     disp[problem.free_index] = np.asarray(mode)
     disp = disp.reshape(-1, 3)
     x = mesh.vertices
-    r = np.hypot(x[:, 0], x[:, 1])
+    phi = np.arctan2(x[:, 1], x[:, 0])
+    return phi, x[:, 2], disp[:, 0] * np.cos(phi) + disp[:, 1] * np.sin(phi)
+
+
+def mode_numbers(mesh, problem: Problem, mode) -> dict:
+    """The circumferential wave number n and the axial half-wave count m of a GV mode.
+
+    The radial part of the mode (:func:`radial_mode`) at each cylinder vertex, its
+    angular Fourier power by n over the whole cylinder (n from the largest), and m the
+    number of sign changes + 1 along z of that harmonic's amplitude per ring (rings by
+    rounding z to the ring spacing).
+    """
+    phi, z, radial = radial_mode(mesh, problem, mode)
+    r = np.hypot(mesh.vertices[:, 0], mesh.vertices[:, 1])
     radius = np.median(r)
     cyl = np.abs(r - radius) < 1e-6 * radius
-    phi = np.arctan2(x[cyl, 1], x[cyl, 0])
-    radial = (disp[cyl, 0] * np.cos(phi) + disp[cyl, 1] * np.sin(phi))
-    z = x[cyl, 2]
+    phi, z, radial = phi[cyl], z[cyl], radial[cyl]
     power = [abs(np.sum(radial * np.exp(-1j * n * phi)))**2 for n in range(0, 13)]
     n_best = int(np.argmax(power))
     spacing = np.min(np.diff(np.unique(np.round(z, 9))))

@@ -51,9 +51,10 @@ def emb_params() -> MembraneParams:
                           bending=table["bending"].model)
 
 
-def gv_params() -> MembraneParams:
-    """The Table S3 GV shell in the GV unit set (K_a, mu, mu_L, c, kappa_b; orthotropic)."""
-    table = units.gv_parameters()
+def gv_params(inputs: units.GVInputs = units.GVInputs()) -> MembraneParams:
+    """The Table S3 GV shell in the GV unit set (K_a, mu, mu_L, c, kappa_b; orthotropic);
+    ``inputs`` another vesicle (the same wall on another size gives the same values)."""
+    table = units.gv_parameters(inputs)
     return MembraneParams(
         area_modulus=table["area_modulus"].model, shear_modulus=table["shear_modulus"].model,
         longitudinal_shear=table["longitudinal_shear"].model,
@@ -61,9 +62,10 @@ def gv_params() -> MembraneParams:
         bending=table["bending"].model)
 
 
-def gv_geometry() -> dict:
-    """D_0, H, H_cone of Table S3 (GV unit set), with R_0 = D_0 / 2 and H_cyl = H - 2 H_cone."""
-    table = units.gv_parameters()
+def gv_geometry(inputs: units.GVInputs = units.GVInputs()) -> dict:
+    """D_0, H, H_cone of Table S3 (or ``inputs``; GV unit set), with R_0 = D_0 / 2 and
+    H_cyl = H - 2 H_cone."""
+    table = units.gv_parameters(inputs)
     d, h, hc = table["diameter"].model, table["height"].model, table["cone_height"].model
     return {"diameter": d, "height": h, "cone_height": hc, "radius": d / 2,
             "cylinder_height": h - 2 * hc}
