@@ -72,6 +72,7 @@ __all__ = [
     "System",
     "build_system",
     "make_shell_mesh",
+    "shell_model",
     "LATTICE_OVERFILL",
     "MIN_CROSSING_BARRIER",
     "crossing_barrier",
@@ -224,7 +225,10 @@ def _check_impermeable(config: Config, surface: meshlib.Mesh) -> None:
             f" / shell.edge_length, or larger dpd.conservative.water_shell and gas_shell)")
 
 
-def _shell_model(config: Config, surface: meshlib.Mesh) -> ShellModel:
+def shell_model(config: Config, surface: meshlib.Mesh | None = None) -> ShellModel:
+    """The config's shell on ``surface`` (default: `make_shell_mesh`), without the
+    fluid: e.g. for a quasi-static solve of the very shell a run simulates."""
+    surface = make_shell_mesh(config) if surface is None else surface
     kind, s = config.system.shell, config.shell
     orthotropic = kind == "gv"
     params = mb.MembraneParams(
@@ -446,7 +450,7 @@ def build_system(config: Config, gas_count: int | None = None
     if kind != "none":
         surface = make_shell_mesh(config)
         _check_impermeable(config, surface)
-        shell = _shell_model(config, surface)
+        shell = shell_model(config, surface)
         vertices = np.mod(surface.vertices + shell.centre, box)
         log.info("mesh: %s shell, %d vertices, %d triangles (%.1f s)", kind,
                  surface.n_vertices, len(surface.triangles), time.perf_counter() - t0)

@@ -10,9 +10,7 @@ import pytest
 
 from dpdjax.membrane import MembraneModel, MembraneParams, membrane_energy, reference_geometry
 from dpdjax.mechanics import collapse, gv as gv_mech, shells
-from dpdjax.mechanics.loads import make_load
 from dpdjax.mechanics.problem import make_problem
-from dpdjax.mechanics.solve import solve
 from dpdjax.membrane.kantor import fold_angles
 from dpdjax.mesh import gas_vesicle, sheet
 
@@ -76,52 +74,52 @@ def test_bent_lattice_rigidities_match_the_lattice_sum(direction):
 
 
 @pytest.mark.slow
-def test_eigenvalue_derivatives_along_the_path_match_finite_differences():
-    # d lambda / d dp and d lambda / d theta along the equilibrium path at a stable point
-    # near buckling (the ingredients of d dp_c / d theta = -lambda_theta / lambda_dp).
-    geo, params = collapse.gv_wall(140.0, bending_anisotropy=20.0)
-    mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"], edge_length=0.8)
+def test_collapse_pressure_gradient_matches_finite_differences_of_the_collapse_pressure():
+    # d dp_c / d theta = -lambda_theta / lambda_dp (implicit, one adjoint solve at the
+    # critical point) against central differences of dp_c itself, each dp_c re-located
+    # by critical_pressure. A coarse GV (140 nm, edge 1.2: 132 vertices) at the fitted
+    # anisotropy, so that each dp_c costs ~7 s. dp_c is reproducible to ~4e-11 relative
+    # between runs (collapse.SOLVE_ATOL); with steps of h = 5e-3 relative that noise is
+    # 4e-11 / (2 h s), s = d ln dp_c / d ln theta = 0.26 (Delta kappa_b), 0.025
+    # (kappa_b), 0.065 (K_a): 2e-8, 2e-7 and 6e-8 of the derivative. Richardson's
+    # (4 D(h) - D(2h)) / 3 removes the h^2 term, which is 1e-6-1e-5 here; the h^4 term
+    # left is ~1e-7 (measured for K_a at h = 1e-2: 1e-6, so 6e-8 at 5e-3).
+    geo, params = collapse.gv_wall(140.0, bending_anisotropy=270.0)
+    mesh = gas_vesicle(geo["diameter"], geo["height"], geo["cone_height"], edge_length=1.2)
     problem = make_problem(mesh, model=gv_mech.MODEL)
-    p0 = 36.0                                  # dp_c of this mesh ~ 47 (lambda ~ 8 here)
+    guess = 275.3                              # dp_c of this mesh (measured)
 
-    def lowest(pressure, prm, start=None):
-        load = make_load(problem, pressure=pressure)
-        state = solve(problem, prm, load, start, rtol=1e-13)
-        values, vectors = problem.lowest_eigenpairs(state.free, prm, load, k=1)
-        return state, float(values[0]), vectors[:, 0] / np.linalg.norm(vectors[:, 0])
+    def critical(prm):
+        return collapse.critical_pressure(problem, prm, guess, start=0.97, stop=1.03, steps=3)
 
-    state, lam, mode = lowest(p0, params)
-    point = collapse.CriticalPoint(p0, state, lam, mode, np.nan, np.nan, [])
-    sens = collapse.critical_sensitivities(problem, params, point)
-    # central differences of the eigenvalue along the re-solved path; steps of 1e-4
-    # relative: truncation ~1e-8 relative, round-off of lambda (~1e-16 x the stiffest
-    # eigenvalue ~1e7 -> 1e-9) over 2e-4 lambda ~ 1e-6 relative: the tolerance
-    h = 1e-4 * p0
-    fd_p = (lowest(p0 + h, params, state.free)[1] - lowest(p0 - h, params, state.free)[1]) / (2 * h)
-    assert sens["d_eigenvalue_d_pressure"] == pytest.approx(fd_p, rel=1e-6)
-    for name in ("bending", "bending_anisotropy", "area_modulus"):
+    base = critical(params)
+    assert base.pressure == pytest.approx(guess, rel=1e-3)
+    gradient = collapse.critical_sensitivities(problem, params, base)["d_pressure_d_params"]
+    h = 5e-3
+    for name in ("bending_anisotropy", "bending", "area_modulus"):
         value = getattr(params, name)
-        step = 1e-4 * value
-        up = lowest(p0, params._replace(**{name: value + step}), state.free)[1]
-        down = lowest(p0, params._replace(**{name: value - step}), state.free)[1]
-        fd = (up - down) / (2 * step)
-        assert getattr(sens["d_eigenvalue_d_params"], name) == pytest.approx(fd, rel=1e-6), name
+        p = {k: critical(params._replace(**{name: value * (1 + h * k)})).pressure
+             for k in (-2, -1, 1, 2)}
+        d1 = (p[1] - p[-1]) / (2 * h * value)
+        d2 = (p[2] - p[-2]) / (4 * h * value)
+        fd = (4 * d1 - d2) / 3
+        assert getattr(gradient, name) == pytest.approx(fd, rel=1e-6), (name, d1, d2)
 
 
 def test_config_takes_a_constant_theta0_and_a_bending_anisotropy():
     from pathlib import Path
 
     from dpdjax.config import ConfigError, parse_config
-    from dpdjax.system import _shell_model, make_shell_mesh
+    from dpdjax.system import shell_model, make_shell_mesh
 
     text = (Path(__file__).parents[1] / "configs" / "small_emb.toml").read_text()
     config = parse_config(text.replace("level = 2\n", "level = 2\nspontaneous_angle = 0.0\n"
                                        "bending_anisotropy = 5.0\n"))
-    shell = _shell_model(config, make_shell_mesh(config))
+    shell = shell_model(config, make_shell_mesh(config))
     assert np.all(np.asarray(shell.reference.cos_spontaneous) == 1.0)
     assert np.all(np.asarray(shell.reference.sin_spontaneous) == 0.0)
     assert float(shell.params.bending_anisotropy) == 5.0
-    default = _shell_model(parse_config(text), make_shell_mesh(parse_config(text)))
+    default = shell_model(parse_config(text), make_shell_mesh(parse_config(text)))
     assert float(np.min(np.asarray(default.reference.cos_spontaneous))) < 1.0  # from the mesh
     with pytest.raises(ConfigError, match="bending_anisotropy"):
         parse_config(text.replace("level = 2\n", "level = 2\nbending_anisotropy = -1.0\n"))

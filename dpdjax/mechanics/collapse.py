@@ -69,6 +69,14 @@ stable (past dp_c the descent solver leaves it for a buckled state)."""
 SOLVE_RTOL = 1e-12
 """Force tolerance of the equilibria on the way (relative to the load): lambda, and its
 derivative, need the path to round-off."""
+SOLVE_ATOL = 1e-14
+"""The absolute floor of that tolerance, in the membrane's force unit
+(:meth:`~dpdjax.mechanics.problem.Problem.force_unit`), below the solver's default
+(``ROUNDOFF_FORCE`` = 1e-11). Near the limit point a residual r leaves the soft mode's
+amplitude uncertain by r / lambda, and lambda^2 by ~2 r D^3Pi[v,v,v], whatever lambda is:
+at the default floor dp_c of the coarse GV scattered by 5e-10 relative between runs
+(lambda differing by 5e-5 relative at the same dp); the forces' round-off is ~1e-16 of
+the moduli x edge, so the floor can be 1e-14 of it."""
 
 
 def bright_walsby(diameter_nm):
@@ -127,6 +135,10 @@ class CriticalPoint:
     newton: list
 
 
+def _tolerance(problem, params) -> dict:
+    return {"rtol": SOLVE_RTOL, "atol": SOLVE_ATOL * problem.force_unit(params)}
+
+
 def _eigenpairs(problem, params, load, free):
     values, vectors = problem.lowest_eigenpairs(free, params, load, k=2)
     return values, vectors / np.linalg.norm(vectors, axis=0)
@@ -160,7 +172,7 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
         try:
             path = continuation(problem, params, lambda p: make_load(problem, pressure=p),
                                 values, bisections=3, post_buckling=False,
-                                solve_kwargs={"rtol": SOLVE_RTOL}, progress=progress)
+                                solve_kwargs=_tolerance(problem, params), progress=progress)
             break
         except NotConvergedError:          # unstable, or unsolved from the reference
             if attempt == 3:
@@ -173,7 +185,7 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
     stable = [s for v, s in zip(path.values, path.states) if v <= lo and s.converged]
     p = lo
     state = solve(problem, params, make_load(problem, pressure=p),
-                  stable[-1].free if stable else None, rtol=SOLVE_RTOL)
+                  stable[-1].free if stable else None, **_tolerance(problem, params))
     point = _stable_point(problem, params, p, state, slope=True)
     history, previous = [(p, point.eigenvalue)], None
     for _ in range(NEWTON_STEPS):
@@ -187,7 +199,7 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
         for _ in range(NEWTON_STEPS):          # aim a hair short of the predicted root
             trial_p = p + (1.0 - SHORT_OF_ROOT) * step
             trial = solve(problem, params, make_load(problem, pressure=trial_p), state.free,
-                          rtol=SOLVE_RTOL, max_iter=25, on_failure="return")
+                          max_iter=25, on_failure="return", **_tolerance(problem, params))
             if trial.converged:
                 candidate = _stable_point(problem, params, trial_p, trial)
                 if 0.0 < candidate.eigenvalue < point.eigenvalue:
