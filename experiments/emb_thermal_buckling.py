@@ -21,7 +21,7 @@ the +- is a window either side). C of S73 is dp_b over 4 sqrt(kappa E) / R^2.
 Writes ``out/emb_thermal_buckling/emb_thermal_buckling.json`` and ``.png``.
 
     .venv/bin/python experiments/emb_thermal_buckling.py [--ramps 10 20 40] [--seeds 3]
-        [--quick]
+        [--spontaneous-angle 0] [--quick] [--out DIR]
 """
 
 from __future__ import annotations
@@ -65,6 +65,15 @@ A_END = 130.0
 athermal dp_c (measured dp at a_ww = 115: ~70)."""
 
 
+def with_spontaneous_angle(text: str, theta0: float | None) -> str:
+    """The config's TOML with one constant Kantor theta0 (Mirheo's; None: the mesh's)."""
+    if theta0 is None:
+        return text
+    if "\n[shell]\n" not in text or "spontaneous_angle" in text:
+        raise ValueError(f"{CONFIG}: expected a [shell] table without spontaneous_angle")
+    return text.replace("\n[shell]\n", f"\n[shell]\nspontaneous_angle = {theta0!r}\n", 1)
+
+
 def variant(text: str, ramp: float, seed: int, dt: float, path: Path) -> str:
     """The config's TOML with the ramp over ``ramp`` tau, its run length and seed."""
     steps = run_steps(ramp, dt)
@@ -92,9 +101,11 @@ def run_once(toml: Path, h5: Path, steps: int, log) -> None:
             log(f"{h5}: complete ({done} steps), reused")
             return
     ckpt = h5.with_name(h5.stem + ".ckpt.h5")
-    cmd = [sys.executable, "-m", "dpdjax", "run", str(toml), "--force"]
-    if ckpt.exists() and int(read_checkpoint(ckpt)["step"]) < steps:
-        cmd += ["--restart", str(ckpt)]
+    cmd = [sys.executable, "-m", "dpdjax", "run", str(toml)]
+    if h5.exists() and ckpt.exists() and int(read_checkpoint(ckpt)["step"]) < steps:
+        cmd += ["--restart", str(ckpt)]       # continues the trajectory (no --force)
+    else:
+        cmd += ["--force"]
     log(" ".join(cmd))
     subprocess.run(cmd, check=True)
 
@@ -142,7 +153,9 @@ def windows(obs: dict, width: float) -> dict:
 def onset(win: dict, qs: dict) -> dict:
     """The buckling window and dp_b (module docstring). V is taken relative to V_T, the
     thermal shell's mean volume over the second half of the first hold (dp ~ 0): at
-    k_BT = 1 its undulations hold V ~2 % below the reference V0 (measured)."""
+    k_BT = 1 its undulations hold V ~2 % below the reference V0 (measured). Also the
+    pre-buckling compliance: the slope of V/V_T against dp below 0.7 dp_c over the
+    quasi-static slope there (thermal softening shows as a ratio above 1)."""
     t = win["t"]
     reference = (t > HOLD_START / 2) & (t <= HOLD_START)
     v_t = float(win["V"][reference].mean())
@@ -150,10 +163,14 @@ def onset(win: dict, qs: dict) -> dict:
     v = win["V"] / v_t
     below = (v - np.where(np.isnan(v_qs), qs["V_over_V0_at_dp_c"], v_qs)) < -THRESHOLD
     stays = below & np.append(below[1:], True)
-    base = {"V_T_over_V0": v_t / qs["V0"], "dp_at_V_T": float(win["dp"][reference].mean())}
+    first = int(np.argmax(stays)) if stays.any() else len(t)
+    qd, qv = np.asarray(qs["dp"]), np.asarray(qs["V_over_V0"])
+    slope_qs = np.polyfit(qd[qd < 0.7 * qs["dp_c"]], qv[qd < 0.7 * qs["dp_c"]], 1)[0]
+    low = (t > HOLD_START) & (win["dp"] < 0.7 * qs["dp_c"]) & (np.arange(len(t)) < first)
+    base = {"V_T_over_V0": v_t / qs["V0"], "dp_at_V_T": float(win["dp"][reference].mean()),
+            "compliance_ratio": float(np.polyfit(win["dp"][low], v[low], 1)[0] / slope_qs)}
     if not stays.any():
         return {**base, "buckled": False, "dp_max": float(win["dp"].max())}
-    first = int(np.argmax(stays))
     t_b = t[first - 1]
     width = t[1] - t[0]
     before = (t > HOLD_START) & (t <= t_b)
@@ -201,6 +218,9 @@ def main(argv=None) -> None:
                     help="ramp durations (tau)")
     ap.add_argument("--seeds", type=int, default=1, help="runs per ramp (seeds 1..N)")
     ap.add_argument("--window", type=float, default=0.25, help="averaging window (tau)")
+    ap.add_argument("--spontaneous-angle", type=float, default=None, metavar="THETA0",
+                    help="one constant Kantor theta0 (rad) for every pair, as Mirheo takes "
+                         "it (default: each pair's from the mesh)")
     ap.add_argument("--quick", action="store_true", help="one 4 tau ramp (a smoke run)")
     ap.add_argument("--out", default="out/emb_thermal_buckling")
     args = ap.parse_args(argv)
@@ -208,10 +228,11 @@ def main(argv=None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log = lambda m: print(m, flush=True)  # noqa: E731
-    text = Path(args.config).read_text()
+    text = with_spontaneous_angle(Path(args.config).read_text(), args.spontaneous_angle)
     dt = load_config(args.config).run.dt
     qs = quasi_static(text, log=log)
-    result = {"config": str(args.config), "window": args.window, "threshold": THRESHOLD,
+    result = {"config": str(args.config), "spontaneous_angle": args.spontaneous_angle,
+              "window": args.window, "threshold": THRESHOLD,
               "quasi_static": qs, "runs": []}
     for ramp in ramps:
         for seed in range(1, args.seeds + 1):
@@ -229,7 +250,11 @@ def main(argv=None) -> None:
                    "onset": found, "windows": {k: v.tolist() for k, v in win.items()},
                    "a_ww_rate": (A_END - 25.0) / ramp,
                    "T_shell": float(np.mean(obs["observables/temperature_shell"])),
-                   "T_water": float(np.mean(obs["observables/temperature_water"]))}
+                   "T_water": float(np.mean(obs["observables/temperature_water"])),
+                   "T_gas": float(np.mean(obs["observables/temperature_gas"])),
+                   "leaks_max": int(max(obs["leaks/gas_outside"].max(),
+                                        obs["leaks/water_inside"].max())),
+                   "leak_checks": int(len(obs["leaks/step"]))}
             if found["buckled"]:
                 run["C"] = found["dp_b"] / qs["classical"]
                 run["dp_b_over_athermal"] = found["dp_b"] / qs["dp_c"]
@@ -238,9 +263,9 @@ def main(argv=None) -> None:
             (out / "emb_thermal_buckling.json").write_text(json.dumps(jsonable(result),
                                                                       indent=1))
     plot(result, out / "emb_thermal_buckling.png")
-    print("| ramp (tau) | seed | dp_b (range) | dp_b / athermal dp_c | C (S73) | V/V0 before"
-          " -> min after (V/V_T) |")
-    print("|---|---|---|---|---|---|")
+    print("| ramp (tau) | seed | dp_b (range) | dp_b / athermal dp_c | C (S73) | V/V_T before"
+          " -> min after | compliance / quasi-static | T shell, gas, water | leaks |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for run in result["runs"]:
         o = run["onset"]
         if not o["buckled"]:
@@ -249,7 +274,10 @@ def main(argv=None) -> None:
             continue
         print(f"| {run['ramp']:g} | {run['seed']} | {o['dp_b']:.1f} ({o['dp_b_range'][0]:.1f}"
               f"-{o['dp_b_range'][1]:.1f}) | {run['dp_b_over_athermal']:.3f} | {run['C']:.3f}"
-              f" | {o['V_over_V_T_before']:.3f} -> {o['V_over_V_T_min_after']:.3f} |")
+              f" | {o['V_over_V_T_before']:.3f} -> {o['V_over_V_T_min_after']:.3f} | "
+              f"{o['compliance_ratio']:.3f} | "
+              f"{run['T_shell']:.3f}, {run['T_gas']:.3f}, {run['T_water']:.3f} | "
+              f"{run['leaks_max']} in {run['leak_checks']} checks |")
     print(f"athermal: dp_c = {qs['dp_c']:.2f}, C = {qs['C']:.4f}; classical "
           f"{qs['classical']:.2f}")
 
