@@ -98,14 +98,19 @@ def plot(rows, convergence, path: Path, overlays=()) -> None:
                title="mesh convergence")
         ax.legend(fontsize=7)
     ax = axes[2]
-    shown = [r for r in rows + convergence if "mode_map" in r and r["diameter_nm"] == 140]
-    if shown:
-        r = max(shown, key=lambda r: r["vertices"])
-        m = r["mode_map"]
-        sc = ax.scatter(m["phi"], m["z"], c=m["radial"], cmap="RdBu", s=8, vmin=-1, vmax=1)
-        fig.colorbar(sc, ax=ax, label="radial displacement (mode, normalised)")
-        ax.set(xlabel="phi (rad)", ylabel="z (r_c)",
-               title=f"buckling mode, 140 nm: n = {r['mode']['n']}, m = {r['mode']['m']}")
+    # the 140 nm mode of the main series (finest mesh), else of the last overlay's
+    for candidates in [rows + convergence] + [extra for extra in overlays[::-1]]:
+        shown = [r for r in candidates if r.get("mode_map") and r["diameter_nm"] == 140]
+        if shown:
+            r = max(shown, key=lambda r: r["vertices"])
+            m = r["mode_map"]
+            sc = ax.scatter(m["phi"], m["z"], c=m["radial"], cmap="RdBu", s=8, vmin=-1,
+                            vmax=1)
+            fig.colorbar(sc, ax=ax, label="radial displacement (mode, normalised)")
+            ax.set(xlabel="phi (rad)", ylabel="z (r_c)",
+                   title=f"buckling mode, 140 nm, Delta kappa_b = {r['bending_anisotropy']:g}"
+                         f": n = {r['mode']['n']}, m = {r['mode']['m']}")
+            break
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
