@@ -159,3 +159,31 @@ def test_fit_config_has_the_collapse_case():
     raw["case"]["edge"] = 0.5
     with pytest.raises(FitConfigError, match="edge"):
         build_case(raw)
+
+
+@pytest.mark.slow
+def test_continuation_keeps_the_stable_state_of_its_bracket():
+    # critical_pressure starts its approach from Continuation.critical_free: the stable
+    # equilibrium the bisection found at the bracket's lower end. Re-solving there from
+    # an earlier step's state may land on another branch (an unstable one on the 250 nm
+    # GV at Delta kappa_b = 336.4, docs/buckling.md). Level-2 EMB: it is an equilibrium
+    # at that load (residual within the solver's tolerance: no Newton step needed) and
+    # stable (lowest eigenvalue > 0).
+    from dpdjax.mechanics.continuation import continuation
+    from dpdjax.mechanics.loads import make_load
+    from dpdjax.mechanics.solve import solve
+    from dpdjax.mesh import icosphere
+
+    params = shells.emb_params()
+    mesh = icosphere(4.0, 2)
+    problem = make_problem(mesh)
+    classical = shells.classical_buckling_pressure(params, 4.0)
+    path = continuation(problem, params, lambda p: make_load(problem, pressure=p),
+                        [0.5 * classical, 1.0 * classical, 1.5 * classical, 2.0 * classical],
+                        bisections=3, post_buckling=False)
+    lo, hi = path.critical_bracket
+    assert path.critical_free is not None and lo < hi
+    load = make_load(problem, pressure=lo)
+    again = solve(problem, params, load, path.critical_free)
+    assert again.converged and again.iterations == 0
+    assert problem.lowest_eigenpairs(again.free, params, load, k=1)[0][0] > 0.0

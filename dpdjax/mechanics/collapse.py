@@ -182,11 +182,17 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
         raise RuntimeError(f"critical_pressure: stable up to dp = {values[-1]:g} "
                            f"({stop} x the guess {guess:g}); raise stop")
     lo, hi = path.critical_bracket
-    stable = [s for v, s in zip(path.values, path.states) if v <= lo and s.converged]
     p = lo
-    state = solve(problem, params, make_load(problem, pressure=p),
-                  stable[-1].free if stable else None, **_tolerance(problem, params))
+    # from the bisection's own stable state at lo: from an earlier step's state, Newton
+    # can land on another branch (measured: an unstable one, lambda = -357, on the 250 nm
+    # GV at Delta kappa_b = 336.4, which then reported a dp_c 14 % low)
+    state = solve(problem, params, make_load(problem, pressure=p), path.critical_free,
+                  **_tolerance(problem, params))
     point = _stable_point(problem, params, p, state, slope=True)
+    if not point.eigenvalue > 0.0:
+        raise RuntimeError(f"critical_pressure: the stable state at dp = {p:g} re-solved "
+                           f"to lambda = {point.eigenvalue:.3e}; no stable start for the "
+                           f"approach")
     history, previous = [(p, point.eigenvalue)], None
     for _ in range(NEWTON_STEPS):
         step = _root_step(point, previous)

@@ -48,6 +48,9 @@ class Continuation:
       critical: the critical load (first loss of positive definiteness), located by
         bisection to ``critical_bracket``; None if the path stayed stable.
       critical_bracket: ``(last stable, first unstable)`` load values.
+      critical_free: the free DOFs of the stable equilibrium at ``critical_bracket[0]``,
+        found by the bisection (a re-solve at that load from an earlier step's state can
+        land on another, unstable branch).
       jump: ``(volume before, volume after)`` the buckling jump (closed meshes).
     """
 
@@ -57,6 +60,7 @@ class Continuation:
     stable: np.ndarray
     critical: float | None = None
     critical_bracket: tuple | None = None
+    critical_free: np.ndarray | None = None
     jump: tuple | None = None
 
     @property
@@ -93,7 +97,7 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
     kwargs.setdefault("on_failure", "return")
     values = np.asarray(values, dtype=np.float64)
     states, eig, current = [], [], initial
-    critical = bracket = jump = None
+    critical = bracket = critical_free = jump = None
     last_stable = (None, None)  # (value, free)
     after = 0
 
@@ -141,6 +145,7 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
                         if eig_mid is not None:
                             eigen = eig_mid
                 critical, bracket = 0.5 * (lo + hi), (float(lo), float(hi))
+                critical_free = np.asarray(free_lo)
                 before = solve(problem, params, load_of(lo), free_lo, **kwargs).volume
                 if not post_buckling:
                     break
@@ -164,7 +169,8 @@ def continuation(problem: Problem, params: MembraneParams, load_of: Callable,
                 break
     eig = np.asarray(eig)
     return Continuation(values=values[:len(states)], states=states, lowest_eigenvalue=eig,
-                        stable=eig > 0, critical=critical, critical_bracket=bracket, jump=jump)
+                        stable=eig > 0, critical=critical, critical_bracket=bracket,
+                        critical_free=critical_free, jump=jump)
 
 
 def buckled_state(solve_from: Callable, lowest: Callable, problem: Problem, origin,
