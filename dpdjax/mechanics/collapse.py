@@ -145,7 +145,7 @@ def _eigenpairs(problem, params, load, free):
 
 
 def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
-                      start: float = 0.6, stop: float = 3.0, steps: int = 10,
+                      start: float = 0.6, stop: float = 3.0, steps: int = 30,
                       log=None) -> CriticalPoint:
     """dp_c located to ``NEWTON_RTOL``, or as closely as lambda resolves it (module
     docstring; ``LAMBDA_FLOOR``, ``STALL``).
@@ -156,7 +156,11 @@ def critical_pressure(problem: Problem, params: MembraneParams, guess: float, *,
       guess: an estimate of dp_c (e.g. Donnell's,
         :func:`~dpdjax.mechanics.shells.donnell_buckling_pressure`).
       start, stop, steps: the bracketing continuation runs over ``steps`` pressures
-        from ``start`` to ``stop`` x ``guess``.
+        from ``start`` to ``stop`` x ``guess``. Short steps follow the path more
+        faithfully, and the answer can depend on them where the path has several stable
+        branches: on the coarse 250 nm GV (edge 0.8, 176 vertices, Delta kappa_b = 324)
+        steps of 0.27 x the guess found dp_c = 82.4 (n = 3), steps of 0.083 x (the
+        default) 69.1 (n = 2); check dp_c at a finer step where it matters.
       log: optional ``str -> None`` per step.
 
     Raises:
