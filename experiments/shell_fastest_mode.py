@@ -39,11 +39,11 @@ def fastest_mode(path) -> dict:
 
     from dpdjax.config import load_config
     from dpdjax.eigenmodes import stiffness
-    from dpdjax.system import shell_model, make_shell_mesh
+    from dpdjax.system import shell_model
 
     config = load_config(path)
-    mesh = make_shell_mesh(config)
-    shell = shell_model(config, mesh)
+    shell = shell_model(config)
+    mesh = shell.mesh
     kwargs = {"axis": "tips"} if "tips" in mesh.groups else {}
     dense = mesh.n_vertices <= 700
     hessian = stiffness(mesh, shell.params, shell.model,

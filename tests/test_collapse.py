@@ -110,16 +110,16 @@ def test_config_takes_a_constant_theta0_and_a_bending_anisotropy():
     from pathlib import Path
 
     from dpdjax.config import ConfigError, parse_config
-    from dpdjax.system import shell_model, make_shell_mesh
+    from dpdjax.system import shell_model
 
     text = (Path(__file__).parents[1] / "configs" / "small_emb.toml").read_text()
     config = parse_config(text.replace("level = 2\n", "level = 2\nspontaneous_angle = 0.0\n"
                                        "bending_anisotropy = 5.0\n"))
-    shell = shell_model(config, make_shell_mesh(config))
+    shell = shell_model(config)
     assert np.all(np.asarray(shell.reference.cos_spontaneous) == 1.0)
     assert np.all(np.asarray(shell.reference.sin_spontaneous) == 0.0)
     assert float(shell.params.bending_anisotropy) == 5.0
-    default = shell_model(parse_config(text), make_shell_mesh(parse_config(text)))
+    default = shell_model(parse_config(text))
     assert float(np.min(np.asarray(default.reference.cos_spontaneous))) < 1.0  # from the mesh
     with pytest.raises(ConfigError, match="bending_anisotropy"):
         parse_config(text.replace("level = 2\n", "level = 2\nbending_anisotropy = -1.0\n"))
