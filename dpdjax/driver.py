@@ -244,6 +244,48 @@ class Driver:
         pairs = self.allocate(np.asarray(state.pairs.reference_position))
         return self.place(dataclasses.replace(state, pairs=pairs))
 
+    # ------------------------------------------------------------------ open systems
+    def _open_overflow(self, state: State) -> bool:
+        """Whether an open system's chunk ran out of slots or USHER candidates (then it
+        is replayed, grown); raises if a bead that is never deleted left the region."""
+        o = state.open
+        if bool(np.any(np.asarray(o.escaped))):
+            raise RuntimeError("open boundary: a bead of a species that is never deleted "
+                               "(shell or gas) left the open region 0 <= x < L; allowed: "
+                               "only the inserted species crosses the buffers (keep the "
+                               "shell inside the region of interest)")
+        return bool(np.any(np.asarray(o.slot_overflow))
+                    | np.any(np.asarray(o.candidate_overflow)))
+
+    def grow(self, state: State, flags) -> State:
+        """``state`` (a chunk start) in a grown open system: a quarter more slots (at
+        least 64) when ``flags.slot_overflow``, twice the USHER candidates when
+        ``flags.candidate_overflow``; recompiles the chunk. The new slots come after
+        every bead and are parked, so the replay is bit-identical to a run that had them
+        from the start (counted in ``stats.reallocations``)."""
+        from dpdjax import obmd
+
+        if self.replicas is not None:
+            raise ValueError("replicas: an open boundary with replicas; allowed: one "
+                             "replica")
+        sim = self.sim
+        boundary = sim.boundary
+        n = state.positions.shape[0]
+        extra = max(64, n // 4) if bool(flags.slot_overflow) else 0
+        if bool(flags.candidate_overflow):
+            boundary = dataclasses.replace(
+                boundary, candidate_capacity=2 * boundary.candidate_capacity)
+        self.sim = sim.grown(extra, boundary)
+        self._chunk = jax.jit(self.sim.chunk_fn, static_argnums=2)
+        self._one_step = None
+        log.info("open boundary: grown to %d slots, %d USHER candidates", n + extra,
+                 boundary.candidate_capacity)
+        self.stats.reallocations += 1
+        grown = obmd.with_slots(state, extra, boundary)
+        pairs = self.allocate(np.asarray(obmd.with_slots_positions(
+            state.pairs.reference_position, extra, boundary)))
+        return dataclasses.replace(grown, pairs=pairs)
+
     # ------------------------------------------------------------------ running
     def chunk(self, params: Params, state: State, n_steps: int) -> tuple[State, Report]:
         """One compiled chunk, no host checks (the pure ``chunk_fn`` under ``jit``)."""
@@ -291,6 +333,9 @@ class Driver:
             for _ in range(_MAX_REALLOCATIONS_PER_CHUNK + 1):
                 new_state, report = self._chunk(params, state, length)
                 self._check_blowup(state, report, length)
+                if self.sim.boundary is not None and self._open_overflow(new_state):
+                    state = self.grow(state, new_state.open)
+                    continue
                 if not np.any(np.asarray(report.overflow)):
                     break
                 state = self.reallocate(state, max(1, 2 * self.stats.extra_capacity))

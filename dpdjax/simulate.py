@@ -13,7 +13,9 @@ want to change; every such number is a leaf of the `Params` pytree handed to eac
   ...) and the stress-free `dpdjax.membrane.Reference` geometry (l0, A0, theta0, ...);
 * ``pressure``: the `dpdjax.protocols.PressureSchedule` (``a_ww(t)``, S4.4), or None;
 * ``loads``: the vertex loads (`dpdjax.protocols.Tweezers`, ``Torsion``,
-  ``ConstantForce``), pytrees whose magnitudes are leaves.
+  ``ConstantForce``), pytrees whose magnitudes are leaves;
+* ``boundary``: the `dpdjax.obmd.BoundaryParams` of an open system (p_xx, P_yx, the
+  buffer mass control, USHER), or None in a periodic box.
 
 So a new value of any of them reuses the compiled chunk (nothing is baked in as a
 constant), ``jax.grad`` of an observable of a run flows to all of them, and ``jax.vmap``
@@ -56,7 +58,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax import geometry, impulse, integrate, sampling
+from dpdjax import geometry, impulse, integrate, obmd, sampling
 from dpdjax._pytree import dataclass_pytree as _dataclass_pytree
 from dpdjax import membrane as mb
 from dpdjax.checkpointed import checkpointed_scan
@@ -87,6 +89,7 @@ class Params:
         respect to a sub-tree, e.g. ``params.membrane``).
       pressure: `dpdjax.protocols.PressureSchedule` or None.
       loads: tuple of vertex loads (`dpdjax.protocols`).
+      boundary: `dpdjax.obmd.BoundaryParams`, or None without an open boundary.
     """
 
     dpd: DPDParameters
@@ -95,6 +98,7 @@ class Params:
     reference: mb.Reference | None = None
     pressure: Any = None
     loads: tuple = ()
+    boundary: Any = None
 
     def replace(self, **changes) -> "Params":
         return dataclasses.replace(self, **changes)
@@ -105,10 +109,12 @@ _dataclass_pytree(Params)
 
 @dataclasses.dataclass(frozen=True)
 class State:
-    """The dynamic state of a run (a pytree): integrator state and neighbor list."""
+    """The dynamic state of a run (a pytree): integrator state, neighbor list and, in an
+    open system, the boundary's counters (`dpdjax.obmd.OpenState`)."""
 
     md: integrate.MDState
     pairs: _neighbors.PairList
+    open: Any = None
 
     @property
     def positions(self) -> jax.Array:
@@ -233,6 +239,8 @@ class Simulator:
         first beads, as `dpdjax.system` lays them out: shell, gas); default ``("shell",
         "gas")`` when substeps > 1. Given with substeps = 1, the impulse scheme runs
         with one inner step (equal to S81-S84 up to round-off: a check of the scheme).
+      boundary: `dpdjax.obmd.OpenBoundary` for a system open along x (the box's x side
+        must be its ``box_x``; single-step integrator only), or None (periodic).
     """
 
     def __init__(self, dpd: DPDParameters, box, species=None, shell: Shell | None = None,
@@ -241,8 +249,24 @@ class Simulator:
                  noise: str = "gaussian", sample=None, sample_every: int = 1,
                  wall_species: tuple[str, ...] = (), extra_force: ExtraForce | None = None,
                  region=None, substeps: int = 1,
-                 fast_species: tuple[str, ...] | None = None):
+                 fast_species: tuple[str, ...] | None = None,
+                 boundary: obmd.OpenBoundary | None = None):
+        self._arguments = dict(
+            dpd=dpd, box=box, species=species, shell=shell, lam=lam,
+            neighbor_settings=neighbor_settings, noise=noise, sample=sample,
+            sample_every=sample_every, wall_species=wall_species, extra_force=extra_force,
+            region=region, substeps=substeps, fast_species=fast_species, boundary=boundary)
         self.box = validate_box(box, dpd.cutoff)
+        if boundary is not None:
+            if abs(float(self.box[0]) - boundary.box_x) > 1e-9 * boundary.box_x:
+                raise ValueError(f"box: x side {float(self.box[0]):g} with an open "
+                                 f"boundary; allowed: L + gap = {boundary.box_x:g}")
+            if int(substeps) > 1 or fast_species is not None:
+                raise ValueError(f"substeps: {substeps} with an open boundary; allowed: 1 "
+                                 "(the open step is the single-step S81-S84 scheme)")
+            if neighbor_settings.builder != "cells":
+                raise ValueError(f"neighbor_builder: {neighbor_settings.builder!r} with "
+                                 "an open boundary; allowed: 'cells'")
         if dpd.n_species > 1 and species is None:
             raise ValueError("species: per-bead species ids are required for "
                              f"{dpd.n_species} species; allowed: an [N] int array")
@@ -286,15 +310,37 @@ class Simulator:
         self.sample_every = int(sample_every)
         self.wall_species = tuple(wall_species)
         self.extra_force = extra_force
+        self.boundary = boundary
         wall = _wall_mask(dpd, species, self.wall_species)
-        self.neighbor_fns = _neighbors.neighbor_list_fns(self.box, dpd.cutoff,
-                                                         neighbor_settings, wall)
+        self.neighbor_fns = _neighbors.neighbor_list_fns(
+            self.box, dpd.cutoff, neighbor_settings, wall,
+            None if boundary is None else boundary.length)
         if region is None and species is not None:
             region = np.full(len(species), 1, np.int32)
             for name, value in (("shell", -1), ("gas", 0)):
                 if shell is not None and name in dpd.species:
                     region[species == dpd.species.index(name)] = value
         self.region = None if region is None else jnp.asarray(region, jnp.int32)
+
+    def grown(self, extra_slots: int = 0, boundary: obmd.OpenBoundary | None = None
+              ) -> "Simulator":
+        """This open system with ``extra_slots`` more slots of the inserted species
+        (appended after every bead, so that no bead's index, hence no noise, changes)
+        and, if given, another `dpdjax.obmd.OpenBoundary` (e.g. more USHER candidates)."""
+        if self.boundary is None:
+            raise ValueError("grown: the system has no open boundary; allowed: an open "
+                             "system")
+        args = dict(self._arguments)
+        boundary = self.boundary if boundary is None else boundary
+        args["boundary"] = boundary
+        if args["species"] is not None:
+            args["species"] = np.concatenate([np.asarray(args["species"], np.int32),
+                                              np.full(extra_slots, boundary.species,
+                                                      np.int32)])
+        if args["region"] is not None:
+            args["region"] = np.concatenate([np.asarray(args["region"], np.int32),
+                                             np.ones(extra_slots, np.int32)])
+        return Simulator(**args)
 
     @property
     def n_vertices(self) -> int:
@@ -385,6 +431,12 @@ class Simulator:
         evaluation of a step, substep n - 1)."""
         positions = jnp.mod(positions, jnp.asarray(self.box, positions.dtype))
         seed = jnp.asarray(seed, jnp.uint32)
+        if self.boundary is not None:
+            forces = obmd.initial_forces(self, params, positions, self.force(
+                params, positions, velocities, jnp.asarray(step, jnp.int32), pairs, seed))
+            md = integrate.MDState(positions, velocities, forces, jnp.zeros_like(positions),
+                                   jnp.asarray(step, jnp.int32), seed)
+            return State(md, pairs, obmd.init_state(positions.dtype))
         if self.impulse:
             md = impulse.init_md(self, params, positions, velocities, pairs, seed, step)
             return State(md, pairs)
@@ -401,6 +453,8 @@ class Simulator:
         (`dpdjax.impulse`). ``axis_name``: the replica axis when called under
         ``jax.vmap(..., axis_name=...)`` (the list is then rebuilt only on steps where a
         replica needs it, `dpdjax.dpd.neighbors.update`)."""
+        if self.boundary is not None:
+            return obmd.step(self, params, state, axis_name)
         if self.impulse:
             return State(*impulse.impulse_step(self, params, state.md, state.pairs,
                                                axis_name))
@@ -444,6 +498,8 @@ class Simulator:
             return None
         if callable(self.sample):
             return self.sample(params, state)
+        if self.boundary is not None:
+            return obmd.sample(self, params, state)
         if self.sample == "fluid":
             return self.fluid_sample(params, state)
         return self.coupled_sample(params, state)

@@ -42,6 +42,12 @@ they search the full 27-cell stencil of the fluid beads, and no wall-wall pair i
 a candidate. The cell capacity is then set by the fluid density alone, not by the
 densely packed vertices of a shell.
 
+Open boundary (``open_x``, `dpdjax.obmd`): a bead at ``x >= open_x`` is a parked,
+inactive slot of an open system. It is kept out of the cell buffer and out of the
+queries (no pair of it is ever listed), and its moves do not count for the half-skin
+rule; a bead that comes back (an insertion) has moved from its reference position and
+triggers a rebuild like any other.
+
 Axes with fewer than 3 cells of side ``r_c + skin`` are one cell wide; along them the
 candidate separation takes the minimum image explicitly (small boxes work, any side
 ``>= 2 r_c``).
@@ -202,9 +208,11 @@ def _running_mark(marks, reach: int):
 
 
 @functools.partial(jax.jit, static_argnames=("grid", "cutoff", "cell_capacity",
-                                             "pair_capacity", "wall_ids", "fluid_count"))
+                                             "pair_capacity", "wall_ids", "fluid_count",
+                                             "open_x"))
 def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
-                pair_capacity: int, wall_ids=None, fluid_count: int | None = None):
+                pair_capacity: int, wall_ids=None, fluid_count: int | None = None,
+                open_x: float | None = None):
     """``(idx [2, pair_capacity], n_pairs, max_cell_occupancy)`` at ``positions``.
 
     Args:
@@ -213,19 +221,25 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
       cell_capacity, pair_capacity: static buffer sizes.
       wall_ids: static tuple of wall bead indices (or None); fluid_count: ``N`` minus
         their number.
+      open_x: beads at ``x >= open_x`` are parked (never paired); None: none are.
     """
     n = positions.shape[0]
     dtype = positions.dtype
     n_cells = grid.n_cells
     cell = _cell_index(positions, grid)
+    key = cell
+    if open_x is not None:
+        # parked beads sort after every fluid cell, walls (never parked) after them, so
+        # the first fluid_count sorted beads are the fluid: active ones, then parked
+        parked = positions[:, 0] >= open_x
+        key = jnp.where(parked, n_cells, key)
     if wall_ids is not None:
         walls = np.asarray(wall_ids, np.int32)
-        key = cell.at[walls].set(n_cells)          # walls sort after every fluid cell
+        key = key.at[walls].set(n_cells + (open_x is not None))
     else:
         walls = np.zeros(0, np.int32)
-        key = cell
     fluid_count = n if fluid_count is None else fluid_count
-    if (n_cells + 1) * n < 2**31:
+    if (n_cells + 2) * n < 2**31:
         # one int32 sort of (cell, bead) packed keys: 3x faster than a stable argsort,
         # which sorts a key and an int64 iota together
         packed = jnp.sort(key * n + jnp.arange(n, dtype=jnp.int32))
@@ -251,6 +265,12 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
     fluid_bead = order[:fluid_count]
     fluid_cell = sorted_key[:fluid_count]
     own_slot = fluid_rank - starts[fluid_cell]
+    query_position = positions
+    if open_x is not None:
+        # a parked query (key n_cells) searches a real cell's stencil at a NaN position,
+        # so that no distance test passes
+        fluid_cell = jnp.minimum(fluid_cell, n_cells - 1)
+        query_position = jnp.where(parked[:, None], jnp.asarray(jnp.nan, dtype), positions)
     queries = [(fluid_bead, fluid_cell, own_slot, grid.half, grid.half_shift)]
     if walls.size:
         queries.append((jnp.asarray(walls), cell[walls], None, grid.full, grid.full_shift))
@@ -262,7 +282,7 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
     # slot 0, so that a slot needs four gathers and a bit search, no index arithmetic.
     bits, begins, bead, base, n_pairs = [], [], [], [], 0
     for beads, cells_q, own, table, shift in queries:
-        w = _stencil_words(positions[beads], cells_q, own, table, shift, buffer,
+        w = _stencil_words(query_position[beads], cells_q, own, table, shift, buffer,
                            occupancy, cutoff_sq, grid, words_per_cell)   # [Q, S * W]
         counts = jax.lax.population_count(w).astype(jnp.int32)
         running = [jnp.zeros(w.shape[0], jnp.int32)]
@@ -308,12 +328,18 @@ def build_pairs(positions, grid: CellGrid, cutoff: float, cell_capacity: int,
     return jnp.stack([first, second]), n_pairs, jnp.max(occupancy[: n_cells])
 
 
-def _count_pairs(positions: np.ndarray, box: np.ndarray, cutoff: float, wall) -> int:
-    """Pairs within ``cutoff`` (minimum image), wall-wall pairs excluded: host k-d tree,
-    to size the pair buffer at allocation without compiling a counting pass."""
+def _count_pairs(positions: np.ndarray, box: np.ndarray, cutoff: float, wall,
+                 open_x: float | None = None) -> int:
+    """Pairs within ``cutoff`` (minimum image), wall-wall pairs and parked beads
+    (``x >= open_x``) excluded: host k-d tree, to size the pair buffer at allocation
+    without compiling a counting pass."""
     from scipy.spatial import cKDTree
 
     wrapped = np.mod(positions, box)
+    if open_x is not None:
+        keep = wrapped[:, 0] < open_x
+        wrapped = wrapped[keep]
+        wall = None if wall is None else wall[keep]
     wrapped[wrapped >= box] = 0.0          # float round-off at the upper face
     if np.any(box < 2.0 * cutoff):         # the tree's periodic metric needs box > 2 r
         found = []
@@ -352,8 +378,8 @@ def is_cell_list(neighbors) -> bool:
 
 
 def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: float = 1.25,
-                      wall=None, pair_capacity_multiplier: float | None = None
-                      ) -> partition.NeighborListFns:
+                      wall=None, pair_capacity_multiplier: float | None = None,
+                      open_x: float | None = None) -> partition.NeighborListFns:
     """jax-md ``NeighborListFns`` (``OrderedSparse``) built by this module's cell list.
 
     Args:
@@ -364,6 +390,8 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
       wall: optional ``[N]`` bool mask of beads never paired with each other.
       pair_capacity_multiplier: slack over the pair count measured at allocation
         (default: ``capacity_multiplier``, as jax-md's).
+      open_x: beads at ``x >= open_x`` are parked slots of an open system (never paired,
+        their moves ignored); None for a closed box.
     """
     box = np.asarray(box, float)
     list_cutoff = float(cutoff + skin)
@@ -377,12 +405,14 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
     else:
         wall = None
     threshold_sq = (0.5 * skin) ** 2
+    if open_x is not None:
+        open_x = float(open_x)
     if pair_capacity_multiplier is None:
         pair_capacity_multiplier = capacity_multiplier
 
     def make(position, cell_capacity, pair_capacity, error):
         idx, n_pairs, occupancy = build_pairs(position, grid, list_cutoff, cell_capacity,
-                                              pair_capacity, wall_ids, fluid_count)
+                                              pair_capacity, wall_ids, fluid_count, open_x)
         error = error.update(PEC.CELL_LIST_OVERFLOW, occupancy > cell_capacity)
         error = error.update(PEC.NEIGHBOR_LIST_OVERFLOW, n_pairs > pair_capacity)
         return partition.NeighborList(idx, position, error, cell_capacity, pair_capacity,
@@ -398,6 +428,8 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
         d = (position - neighbors.reference_position).T                   # [3, N]
         d = d - jnp.asarray(box, d.dtype)[:, None] * jnp.round(
             d / jnp.asarray(box, d.dtype)[:, None])
+        if open_x is not None:          # a bead parked since the last build has no pairs
+            d = jnp.where(position[:, 0] >= open_x, jnp.zeros((), d.dtype), d)
         moved = max_squared_norm(d) > threshold_sq
 
         def rebuild(pos):
@@ -437,11 +469,15 @@ def neighbor_list_fns(box, cutoff: float, skin: float, capacity_multiplier: floa
             cell_capacity, pair_capacity = (int(c) for c in capacity)
             return make(position, cell_capacity, round_capacity(pair_capacity), error)
         key = np.asarray(_cell_index(position, grid))
+        counted = np.ones(n, bool)
         if wall_ids is not None:
-            key = np.delete(key, np.asarray(wall_ids))
+            counted[np.asarray(wall_ids)] = False
+        if open_x is not None:
+            counted &= np.asarray(position)[:, 0] < open_x
+        key = key[counted]
         occupancy = int(np.bincount(key, minlength=grid.n_cells).max()) if key.size else 1
         cell_capacity = max(1, int(occupancy * capacity_multiplier) + extra_capacity)
-        n_pairs = _count_pairs(np.asarray(position, float), box, list_cutoff, wall)
+        n_pairs = _count_pairs(np.asarray(position, float), box, list_cutoff, wall, open_x)
         pair_capacity = round_capacity(n_pairs * pair_capacity_multiplier + n * extra_capacity)
         return make(position, cell_capacity, pair_capacity, error)
 

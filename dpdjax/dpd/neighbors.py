@@ -139,7 +139,7 @@ _FORMATS = {
 
 
 def neighbor_list_fns(box: np.ndarray, cutoff: float, settings: NeighborSettings,
-                      wall=None):
+                      wall=None, open_x: float | None = None):
     """jax-md ``NeighborListFns`` (cell list, half-skin rebuild) of ``settings.builder``.
 
     Args:
@@ -149,12 +149,17 @@ def neighbor_list_fns(box: np.ndarray, cutoff: float, settings: NeighborSettings
       wall: optional ``[N]`` bool mask of beads never paired with each other (the
         ``"cells"`` builder leaves their pairs out; jax-md's lists them, and their
         forces are zero when their DPD parameters are).
+      open_x: parked slots of an open system sit at ``x >= open_x`` (`dpdjax.obmd`;
+        ``"cells"`` builder only).
     """
     box = np.asarray(box, dtype=float)
     if settings.builder == "cells":
         return _cell_list.neighbor_list_fns(box, cutoff, settings.skin,
                                             settings.capacity_multiplier, wall,
-                                            settings.pair_capacity_multiplier)
+                                            settings.pair_capacity_multiplier, open_x)
+    if open_x is not None:
+        raise ValueError(f"neighbor_builder: {settings.builder!r} with an open boundary; "
+                         "allowed: 'cells'")
     displacement, _ = space.periodic(box)
     return partition.neighbor_list(
         displacement,

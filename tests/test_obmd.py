@@ -1,0 +1,205 @@
+"""The open boundary (`dpdjax.obmd`): parked slots, buffer loads, momentum bookkeeping,
+USHER insertion, replay; and (slow) open water at rest."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dpdjax import obmd, simulate
+from dpdjax.dpd import cell_list
+from dpdjax.dpd import species as sp
+
+RHO = 3.0
+
+
+def open_water(length=12.0, buffer=3.0, side=5.0, spare_slots=None, p_xx=23.62, p_yx=0.0,
+               wave=(0.0, 0.0), control_every=1, dtype=jnp.float64, seed=0, sample=None,
+               sample_every=1, dt=0.01, buffer_fill=0.5, arrays=False):
+    """A small open box of DPD water, the buffers filled to ``buffer_fill`` of the bulk
+    density (below alpha_B: insertions start at once), with ``spare_slots`` parked slots
+    (default 15 % of the bulk count): ``(sim, params, state)``, or ``(sim, params,
+    positions, velocities)`` with ``arrays``."""
+    dpd = sp.water_parameters()
+    n_bulk = int(RHO * length * side * side)
+    x, v = sp.random_fluid(jax.random.key(seed), n_bulk, np.array([length, side, side]),
+                           dpd, dtype=dtype)
+    x, v = np.array(x), np.array(v)
+    in_buffer = (x[:, 0] < buffer) | (x[:, 0] >= length - buffer)
+    keep = ~(in_buffer & (np.random.default_rng(seed).uniform(size=n_bulk) > buffer_fill))
+    spare = int(0.15 * n_bulk) if spare_slots is None else int(spare_slots)
+    boundary = obmd.OpenBoundary(length=length, buffer=buffer, gap=2.0, species=0,
+                                 control_every=control_every, max_inserts=16,
+                                 candidate_capacity=int(2 * RHO * (buffer + 1) * side ** 2)
+                                 + 64, bins=int(length))
+    x = np.concatenate([x[keep], np.zeros((spare, 3))])
+    v = np.concatenate([v[keep], np.zeros((spare, 3))])
+    x[-spare:, 0] = boundary.park_x
+    n = len(x)
+    sim = simulate.Simulator(dpd, [length + 2.0, side, side],
+                             species=np.zeros(n, np.int32), boundary=boundary,
+                             sample=sample, sample_every=sample_every)
+    f = lambda value: jnp.asarray(value, dtype)
+    bp = obmd.BoundaryParams(p_xx=f(p_xx), p_yx=f(p_yx), wave_amplitude=f(wave[0]),
+                             wave_frequency=f(wave[1]), alpha=f(0.6), tau=f(10 * dt),
+                             n0=f(RHO * buffer * side * side),
+                             usher_energy=f(obmd.usher_target_energy(0.6 * RHO, 25.0)),
+                             usher_step=f(1.0))
+    params = simulate.Params(dpd=simulate.cast_params(dpd, dtype), dt=f(dt), boundary=bp)
+    if arrays:
+        return sim, params, jnp.asarray(x, dtype), jnp.asarray(v, dtype)
+    pairs = sim.allocate(jnp.asarray(x, dtype), extra_capacity=2)
+    state = sim.init_fn(params, jnp.asarray(x, dtype), jnp.asarray(v, dtype), pairs,
+                        seed=seed + 1)
+    return sim, params, state
+
+
+def pair_set(idx, n):
+    idx = np.asarray(idx)
+    keep = idx[0] < n
+    return set(map(tuple, idx[:, keep].T.tolist()))
+
+
+def test_parked_slots_are_in_no_pair_and_do_not_trigger_rebuilds():
+    """The cell list with ``open_x`` lists exactly the pairs of the active beads (the
+    same set as a list built without the parked ones), and parking a bead is not a move
+    of the half-skin rule. Exact set comparisons."""
+    rng = np.random.default_rng(3)
+    box = np.array([10.0, 6.0, 6.0])
+    n = 600
+    x = rng.uniform(0, 1, (n, 3)) * np.array([8.0, 6.0, 6.0])
+    parked = rng.uniform(size=n) < 0.2
+    x[parked, 0] = 9.0
+    fns = cell_list.neighbor_list_fns(box, 1.0, 0.3, open_x=8.0)
+    nbrs = fns.allocate(jnp.asarray(x))
+    closed = cell_list.neighbor_list_fns(box, 1.0, 0.3)
+    active = np.flatnonzero(~parked)
+    ref = closed.allocate(jnp.asarray(x[active]))
+    expected = {tuple(sorted((int(active[i]), int(active[j]))))
+                for i, j in pair_set(ref.idx, active.size)}
+    assert pair_set(nbrs.idx, n) == expected
+    assert not bool(nbrs.did_buffer_overflow)
+    # park one more active bead far from its reference position: no rebuild
+    y = x.copy()
+    y[active[0], 0] = 9.0
+    _, rebuilt = nbrs.update_fn.and_flag(jnp.asarray(y), nbrs)
+    assert not bool(rebuilt)
+    # bring a parked bead back into the open region: a rebuild, and it is listed
+    z = x.copy()
+    back = np.flatnonzero(parked)[0]
+    z[back] = [4.0, 3.0, 3.0]
+    new, rebuilt = nbrs.update_fn.and_flag(jnp.asarray(z), nbrs)
+    assert bool(rebuilt)
+    assert any(back in pair for pair in pair_set(new.idx, n))
+
+
+def test_buffer_loads_sum_to_the_imposed_forces():
+    """Each buffer's spread load sums to ``A p_xx e_x -/+ A P_yx e_y`` plus the deleted
+    momentum over dt (round-off, float64), and its weight vanishes at the buffer's
+    inner face and is 1 beyond the blend zone."""
+    boundary = obmd.OpenBoundary(length=20.0, buffer=5.0, gap=2.0, species=0)
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.uniform(0, 1, (2000, 3)) * np.array([20.0, 4.0, 4.0]))
+    masses = jnp.asarray(rng.uniform(0.5, 2.0, 2000))
+    f = lambda value: jnp.asarray(value, jnp.float64)
+    bp = obmd.BoundaryParams(p_xx=f(7.0), p_yx=f(0.3), wave_amplitude=f(2.0),
+                             wave_frequency=f(0.05), alpha=f(0.6), tau=f(0.1), n0=f(1.0),
+                             usher_energy=f(1.0), usher_step=f(1.0))
+    momentum = jnp.asarray([[0.1, -0.2, 0.3], [-0.4, 0.5, 0.6]])
+    area, time, dt = 16.0, 3.0, 0.01
+    forces = obmd.buffer_forces(boundary, bp, x, masses, momentum, area, f(time), f(dt))
+    left = np.asarray(x[:, 0]) < 5.0
+    right = np.asarray(x[:, 0]) >= 15.0
+    wave = 2.0 * np.sin(2 * np.pi * 0.05 * time)
+    np.testing.assert_allclose(np.asarray(forces)[left].sum(0),
+                               [area * (7.0 + wave), -area * 0.3, 0.0]
+                               + np.asarray(momentum[0]) / dt, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(forces)[right].sum(0),
+                               [-area * 7.0, area * 0.3, 0.0]
+                               + np.asarray(momentum[1]) / dt, rtol=1e-12)
+    assert np.all(np.asarray(forces)[~left & ~right] == 0.0)
+    probe = jnp.asarray([[5.0 - 1e-9, 0, 0], [5.0 - 0.25 * 5.0 - 1e-9, 0, 0],
+                         [15.0 + 1e-9, 0, 0], [19.0, 0, 0]])
+    g = np.asarray(obmd.buffer_weights(boundary, probe))
+    np.testing.assert_allclose([g[0, 0], g[0, 1], g[1, 2], g[1, 3]], [0, 1, 0, 1],
+                               atol=1e-9)
+
+
+def half_step_momentum(sim, state):
+    """``sum m v + dt/2 f`` over the active beads (`obmd` docstring: conserved)."""
+    md = state.md
+    act = np.asarray(obmd.active(sim.boundary, md.positions))
+    return (np.asarray(md.velocities)[act].sum(0)
+            + 0.005 * np.asarray(md.forces)[act].sum(0))
+
+
+@pytest.mark.parametrize("wave", [(0.0, 0.0), (3.0, 0.2)])
+def test_momentum_of_deleted_beads_is_returned_to_the_buffers(wave):
+    """Pair forces cancel, a deleted bead's half-step momentum is handed back to its
+    buffer and a new bead enters at rest, so ``H = sum m v + dt/2 f`` of the active beads
+    changes only by the net load, here ``dt A dp sin(2 pi f t)`` per step (the opposite
+    normal and shear loads cancel). Over 300 steps with ~100 deletions and insertions:
+    equal to round-off (1e-9 of the momentum one deletion carries)."""
+    sim, params, state = open_water(p_yx=0.5, wave=wave)
+    run = jax.jit(lambda p, s: sim.chunk_fn(p, s, 300))
+    h0 = half_step_momentum(sim, state)
+    end, report = run(params, state)
+    h1 = half_step_momentum(sim, end)
+    assert bool(report.finite) and not bool(report.overflow)
+    o = end.open
+    assert int(o.deleted.sum()) > 30 and int(o.inserted.sum()) > 30
+    steps = np.arange(1, 301)
+    area = 25.0
+    drive = 0.01 * area * wave[0] * np.sin(2 * np.pi * wave[1] * steps * 0.01).sum()
+    np.testing.assert_allclose(h1 - h0, [drive, 0.0, 0.0], atol=1e-9)
+
+
+def test_usher_inserts_below_the_target_energy_and_replays_exactly():
+    """A control step's insertions end below USHER's target energy, and the same chunk
+    from the same state gives the same bits (the insertion randomness is keyed on seed,
+    step and index). USHER sums over the beads present before the step's insertions and
+    those inserted before it, so the energy against the former alone is a lower bound of
+    its accepted energy: below E_t exactly (float64, no tolerance)."""
+    sim, params, state = open_water(control_every=5)
+    run = jax.jit(lambda p, s: sim.chunk_fn(p, s, 200))
+    end, _ = run(params, state)
+    again, _ = run(params, state)
+    for a, b in zip(jax.tree_util.tree_leaves(end), jax.tree_util.tree_leaves(again)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the beads inserted at the last control step (step 200): parked before it
+    before, _ = jax.jit(lambda p, s: sim.chunk_fn(p, s, 199))(params, state)
+    length = sim.boundary.length
+    x0 = np.asarray(before.md.positions)
+    x1 = np.asarray(end.md.positions)
+    new = (x0[:, 0] >= length) & (x1[:, 0] < length)
+    assert new.sum() > 0
+    old = (x1[:, 0] < length) & ~new
+    box = np.asarray(sim.box)
+    target = float(params.boundary.usher_energy)
+    for i in np.flatnonzero(new):
+        d = x1[i] - x1[old]
+        d -= box * np.round(d / box)
+        w = np.clip(1 - np.sqrt((d * d).sum(1)), 0, None)
+        assert 0.5 * 25.0 * np.sum(w * w) < target
+
+
+def test_running_out_of_slots_grows_the_system_and_replays_exactly():
+    """With 4 spare slots the buffers' insertions run out of slots; the driver grows
+    the system (parked slots appended) and replays the chunk. The run equals, bit for
+    bit, one that had the grown slot count from the start."""
+    from dpdjax.driver import Driver
+
+    sim, params, x, v = open_water(spare_slots=4, arrays=True)
+    driver = Driver(sim, chunk_steps=100)
+    end, _ = driver.run(params, driver.init(params, x, v, seed=1), 300)
+    n = end.positions.shape[0]
+    assert n > x.shape[0]                                  # it grew
+    sim_b, params_b, x_b, v_b = open_water(spare_slots=4 + n - x.shape[0], arrays=True)
+    driver_b = Driver(sim_b, chunk_steps=100)
+    end_b, _ = driver_b.run(params_b, driver_b.init(params_b, x_b, v_b, seed=1), 300)
+    assert end_b.positions.shape[0] == n                   # it did not
+    for name in ("positions", "velocities"):
+        np.testing.assert_array_equal(np.asarray(getattr(end, name)),
+                                      np.asarray(getattr(end_b, name)))
+    np.testing.assert_array_equal(np.asarray(end.open.inserted),
+                                  np.asarray(end_b.open.inserted))
