@@ -275,9 +275,7 @@ class Driver:
         if bool(flags.candidate_overflow):
             boundary = dataclasses.replace(
                 boundary, candidate_capacity=2 * boundary.candidate_capacity)
-        self.sim = sim.grown(extra, boundary)
-        self._chunk = jax.jit(self.sim.chunk_fn, static_argnums=2)
-        self._one_step = None
+        self.grow_to(extra, boundary)
         log.info("open boundary: grown to %d slots, %d USHER candidates", n + extra,
                  boundary.candidate_capacity)
         self.stats.reallocations += 1
@@ -285,6 +283,14 @@ class Driver:
         pairs = self.allocate(np.asarray(obmd.with_slots_positions(
             state.pairs.reference_position, extra, boundary)))
         return dataclasses.replace(grown, pairs=pairs)
+
+    def grow_to(self, extra_slots: int, boundary) -> None:
+        """Replace the open system by one with ``extra_slots`` more slots and
+        ``boundary`` (`Simulator.grown`); recompiles the chunk (a restart of a grown run
+        calls it before allocating)."""
+        self.sim = self.sim.grown(extra_slots, boundary)
+        self._chunk = jax.jit(self.sim.chunk_fn, static_argnums=2)
+        self._one_step = None
 
     # ------------------------------------------------------------------ running
     def chunk(self, params: Params, state: State, n_steps: int) -> tuple[State, Report]:

@@ -168,6 +168,10 @@ def plot_observables(h5_path, png_path):
         fig.savefig(png_path, dpi=120)
         plt.close(fig)
         return pathlib.Path(png_path)
+    if "count_roi" in obs:                          # an open run (dpdjax.obmd)
+        from dpdjax.obmd.plot import plot_open
+
+        return plot_open(h5_path, obs, png_path)
     t = obs["time"]
     has_shell = "volume" in obs
     response = s71_response(trajectory) if has_shell else None

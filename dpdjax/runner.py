@@ -36,7 +36,8 @@ from collections.abc import Callable
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax import io, protocols
+from dpdjax import io, obmd, protocols
+from dpdjax.obmd import setup as open_setup
 from dpdjax import shell_observables as so
 from dpdjax.config import Config, parse_config
 from dpdjax.driver import BlowUp, ChunkBlowUp, Driver, broadcast, replica
@@ -88,9 +89,11 @@ def build(system: System, sample_every: int | None = None, sample="coupled"
         membrane, reference = s.params, s.reference
     sim = Simulator(system.params, system.box, system.species, shell=shell,
                     sample=sample, sample_every=int(sample_every or cfg.run.sample_every),
-                    substeps=int(cfg.run.substeps), **options)
+                    substeps=int(cfg.run.substeps),
+                    boundary=open_setup.open_boundary(cfg, system.params), **options)
     params = Params(dpd=system.params, dt=float(cfg.run.dt), membrane=membrane,
-                    reference=reference, pressure=pressure, loads=tuple(loads))
+                    reference=reference, pressure=pressure, loads=tuple(loads),
+                    boundary=open_setup.boundary_params(cfg))
     return sim, cast_params(params, system.dtype)
 
 
@@ -124,7 +127,7 @@ class Job:
         self.chunk_steps = int(chunk_steps or cfg.run.chunk_steps)
         self.sample_every = int(sample_every or cfg.run.sample_every)
         self.box = np.asarray(system.box, float)
-        self.sim, self.params = build(system, self.sample_every)
+        sim, self.params = build(system, self.sample_every)
         self.replicas = None if replicas is None else int(replicas)
         if self.replicas is not None:
             import jax
@@ -133,7 +136,7 @@ class Job:
             if devices is None:
                 devices = jax.devices()
                 devices = devices if self.replicas % len(devices) == 0 else devices[:1]
-        self.driver = Driver(self.sim, self.chunk_steps, MAX_STEP_DISPLACEMENT,
+        self.driver = Driver(sim, self.chunk_steps, MAX_STEP_DISPLACEMENT,
                              replicas=self.replicas, devices=devices,
                              batching=batching)
         self.nv = system.n_vertices
@@ -142,6 +145,11 @@ class Job:
         self.leak_capacity = 0
         self.relax_stats: dict = {}
 
+    @property
+    def sim(self) -> Simulator:
+        """The `Simulator` (the driver's: an open system's grows when it needs slots)."""
+        return self.driver.sim
+
     # ----------------------------------------------------------------- start
     def start(self, positions, velocities) -> State:
         """The start `State` from initial arrays (seed from the config).
@@ -149,12 +157,20 @@ class Job:
         With ``run.equilibrate_steps > 0`` the fluid positions are first relaxed around
         the fixed shell (`relax_fluid`); the velocities are kept.
         """
-        if self.config.run.equilibrate_steps > 0:
+        open_water = self.sim.boundary is not None and self.nv == 0
+        if open_water and self.config.run.equilibrate_steps > 0:
+            # a periodic relaxation would let the water spread into the gap: the open
+            # run relaxes the lattice start itself (its buffers hold the pressure)
+            log.info("relaxation: skipped (open water; the open run relaxes the start)")
+        elif self.config.run.equilibrate_steps > 0:
             t0 = time.perf_counter()
             log.info("relaxation: %d fluid steps at dt = %g around the fixed shell ...",
                      self.config.run.equilibrate_steps, self.config.run.equilibrate_dt)
             positions = self.relax_fluid(positions)
             log.info("relaxation: done (%.1f s)", time.perf_counter() - t0)
+        if self.sim.boundary is not None:      # what the relaxation let out is deleted
+            positions, velocities = obmd.park_outside(self.sim.boundary, positions,
+                                                      velocities, self.system.species)
         t0 = time.perf_counter()
         x = jnp.asarray(positions, self.dtype)
         v = jnp.asarray(velocities, self.dtype)
@@ -272,11 +288,39 @@ class Job:
                              f"config has run.substeps = {self.sim.substeps}; allowed: the "
                              "checkpoint's integrator")
         self.driver.stats.extra_capacity = int(c["extra_capacity"])
+        open_state = None
+        if (self.sim.boundary is None) != ("open" not in c):
+            raise ValueError("restart: the checkpoint and the config disagree on "
+                             "boundary.type; allowed: the checkpoint's boundary")
+        if self.sim.boundary is not None:
+            open_state = self._restore_open(c)
         pairs = self.driver.allocate(jnp.asarray(c["reference_position"]))
         self._set_leak_capacity(np.asarray(c["positions"]))
-        state = State(md, pairs)
+        state = State(md, pairs, open_state)
         self.check_step(state)
         return state
+
+    def _restore_open(self, c: dict):
+        """The `dpdjax.obmd.OpenState` of a checkpoint, the driver's system grown to the
+        checkpoint's slots and USHER candidates first (a run that grew)."""
+        import dataclasses as dc
+
+        o = c["open"]
+        extra = c["positions"].shape[0] - self.system.n_beads
+        if extra < 0:
+            raise ValueError(f"restart: the checkpoint has {c['positions'].shape[0]} "
+                             f"beads, the config's system {self.system.n_beads}; allowed: "
+                             "at least the system's")
+        boundary = dc.replace(self.sim.boundary,
+                              candidate_capacity=int(o["candidate_capacity"]))
+        if extra or boundary.candidate_capacity != self.sim.boundary.candidate_capacity:
+            self.driver.grow_to(extra, boundary)
+        dtype = self.dtype
+        false = jnp.zeros((), bool)
+        return obmd.OpenState(jnp.asarray(o["momentum"], dtype),
+                              *(jnp.asarray(o[k], jnp.int32)
+                                for k in ("inserted", "deleted", "failed", "clipped")),
+                              false, false, false)
 
     # ----------------------------------------------------------------- host observables
     def _leaks(self, positions):
@@ -304,7 +348,15 @@ class Job:
                 "leaked": np.flatnonzero(np.asarray(out["leaked"]))}
 
     def observables(self, samples: dict, step0: int, wall: float) -> dict:
-        """Host time series from a chunk's raw samples (pressures, temperatures, ...)."""
+        """Host time series from a chunk's raw samples (pressures, temperatures, ...);
+        an open system's are `dpdjax.obmd.observables`."""
+        if self.sim.boundary is not None:
+            n = len(samples["bin_count"])
+            steps = step0 + self.sample_every * (np.arange(n) + 1)
+            out = {"step": steps, "time": steps * self.dt, "wall_time": np.full(n, wall)}
+            out.update(obmd.observables(self.sim.boundary, samples,
+                                        area=float(self.box[1] * self.box[2])))
+            return out
         s = {k: np.asarray(v, float) for k, v in samples.items()}
         n = len(s["max_step_displacement"])
         steps = step0 + self.sample_every * (np.arange(n) + 1)

@@ -60,6 +60,7 @@ import numpy as np
 from dpdjax import membrane as mb
 from dpdjax import mesh as meshlib
 from dpdjax.config import Config, ConfigError
+from dpdjax.config.boundary import GAP
 from dpdjax.dpd.species import DPDParameters, make_parameters
 from dpdjax.geometry import SpanningTree, minimum_image, spanning_tree
 
@@ -440,9 +441,11 @@ def build_system(config: Config, gas_count: int | None = None
     """
     from scipy.spatial import cKDTree
 
+    from dpdjax.obmd import setup as open_setup
+
     sysc, fluid = config.system, config.fluid
     dtype = np.dtype(config.run.dtype)
-    box = np.asarray(sysc.box, float)
+    box = open_setup.periodic_box(config)       # an open system: x lengthened by the gap
     rng = np.random.default_rng(sysc.seed)
     kind = sysc.shell
     shell = None
@@ -477,6 +480,8 @@ def build_system(config: Config, gas_count: int | None = None
     sites, inside, distance, site_volume = sites_for(fluid.water_density)
     clear = distance >= fluid.exclusion
     water = _thin(sites[~inside & clear], fluid.water_density, site_volume, rng)
+    if config.boundary.is_open:
+        water = open_setup.open_fluid(config, water, rng)
     parts = [vertices]
     species = [np.full(len(vertices), params.index("shell") if shell else 0)]
     gas = np.zeros((0, 3))
@@ -522,6 +527,12 @@ def build_system(config: Config, gas_count: int | None = None
         species.append(np.full(len(gas), params.index("gas")))
     parts.append(water)
     species.append(np.full(len(water), params.index("water")))
+    if config.boundary.is_open:                # parked slots for the insertions
+        spare = open_setup.spare_slots(config, sum(len(p) for p in parts))
+        parts.append(np.column_stack([np.full(spare, float(sysc.box[0]) + GAP / 2),
+                                      rng.uniform(0, box[1], spare),
+                                      rng.uniform(0, box[2], spare)]))
+        species.append(np.full(spare, params.index("water")))
     positions = np.mod(np.concatenate(parts), box)
     species = np.concatenate(species).astype(np.int32)
     bead_masses = np.asarray(params.mass)[species]
@@ -529,6 +540,8 @@ def build_system(config: Config, gas_count: int | None = None
     if shell is not None:
         start_kT[species == params.index("shell")] *= SHELL_START_TEMPERATURE
     velocities = _maxwell_boltzmann(bead_masses, start_kT, rng)
+    if config.boundary.is_open:
+        velocities[positions[:, 0] >= float(sysc.box[0])] = 0.0
     gas_index = np.arange(len(vertices), len(vertices) + len(gas), dtype=np.int32)
     if dtype == np.float32:
         params = params.astype(jnp.float32)

@@ -1,6 +1,8 @@
 """The open boundary (`dpdjax.obmd`): parked slots, buffer loads, momentum bookkeeping,
 USHER insertion, replay; and (slow) open water at rest."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -203,3 +205,78 @@ def test_running_out_of_slots_grows_the_system_and_replays_exactly():
                                       np.asarray(getattr(end_b, name)))
     np.testing.assert_array_equal(np.asarray(end.open.inserted),
                                   np.asarray(end_b.open.inserted))
+
+
+OPEN_CONFIG = """
+[system]
+shell = "none"
+box = [16.0, 6.0, 6.0]
+[run]
+steps = 600
+dt = 0.01
+sample_every = 10
+chunk_steps = 100
+[boundary]
+type = "obmd"
+buffer = 4.0
+spare_slots = 0.0
+"""
+
+
+@pytest.mark.parametrize("line, message", [
+    ("p_xx = 30.0", "boundary.p_xx: 30 holds the water at a_ww = 25 at rho = 3.41"),
+    ("buffer = 7.5", "boundary.buffer: 7.5 leaves no region of interest"),
+    ("blend = 1.5", "boundary.blend: 1.5; allowed: 0 < blend <= 1"),
+    ("type = 'open'", "boundary.type: 'open'; allowed: 'periodic', 'obmd'"),
+])
+def test_impossible_boundary_settings_are_refused_in_one_line(line, message):
+    from dpdjax.config import ConfigError, parse_config
+
+    text = OPEN_CONFIG.replace('buffer = 4.0', line if line.startswith("buffer")
+                               else "buffer = 4.0\n" + line)
+    if line.startswith("type"):
+        text = text.replace('type = "obmd"\n', "")
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        parse_config(text)
+
+
+def test_default_p_xx_is_the_measured_equation_of_state():
+    """p_xx defaults to 23.62 at a_ww = 25, rho = 3 (docs/dpd.md: 23.62 +- 0.02), USHER's
+    target to pi a alpha rho / 15, and the simulation box is the region plus the gap."""
+    import math
+
+    from dpdjax.config import parse_config
+    from dpdjax.obmd import setup
+
+    config = parse_config(OPEN_CONFIG)
+    assert config.boundary.p_xx == pytest.approx(23.62, rel=1e-12)
+    assert config.boundary.usher_energy == pytest.approx(math.pi * 25 * 0.6 * 3 / 15)
+    np.testing.assert_array_equal(setup.periodic_box(config), [18.0, 6.0, 6.0])
+
+
+@pytest.mark.slow
+def test_open_run_restart_is_bit_identical_and_grows(tmp_path):
+    """600 steps straight equal 300 + a restart from the checkpoint + 300, bit for bit
+    (float64), in a run that grew its slots (no spare slots at the start) before the
+    checkpoint; the checkpoint carries the boundary's counters."""
+    from dpdjax import io
+    from dpdjax.config import parse_config
+    from dpdjax.runner import Job
+    from dpdjax.system import build_system
+
+    # alpha_B = 1: the buffers start full and ask for more than the deletions free
+    system, x, v = build_system(parse_config(OPEN_CONFIG + "alpha = 1.0\n"))
+    job = Job(system)
+    straight = job.advance(job.start(x, v), 600)
+    assert straight.state.positions.shape[0] > system.n_beads         # it grew
+    job_b = Job(system)
+    first = job_b.advance(job_b.start(x, v), 300)
+    path = io.write_checkpoint(tmp_path / "open.ckpt.h5", job_b, first.state)
+    job_c = Job(system)
+    resumed = job_c.advance(job_c.restore(io.read_checkpoint(path)), 300)
+    for field in ("positions", "velocities", "forces", "displacement"):
+        np.testing.assert_array_equal(np.asarray(getattr(straight.state.md, field)),
+                                      np.asarray(getattr(resumed.state.md, field)))
+    for field in ("inserted", "deleted", "failed", "momentum"):
+        np.testing.assert_array_equal(np.asarray(getattr(straight.state.open, field)),
+                                      np.asarray(getattr(resumed.state.open, field)))

@@ -37,6 +37,8 @@ Layout (every section and key is listed in `SCHEMA`; see ``configs/*.toml``)::
     [output]  path (HDF5; the XDMF and the plot sit beside it), plot
     [[load]]  protocol terms, see `dpdjax.protocols` (type = "pressure", "tweezers",
               "torsion", "force")
+    [boundary] type = "periodic" | "obmd" (open along x: p_xx, p_yx, the wave, buffer,
+              alpha, relaxation_steps, USHER; `dpdjax.config.boundary`, `dpdjax.obmd`)
 
 A ``mesh_file`` is read, checked (closed, inward-oriented) and measured (does it fit the
 box) once, here: the `ShellConfig` carries the loaded `dpdjax.mesh.Mesh` to the builder,
@@ -63,11 +65,12 @@ from collections.abc import Mapping
 
 from .keys import (NUMBER, REQUIRED, ConfigError, KeySpec, check_section, check_sections,
                    check_value, parse_toml, read_text, schema, toml_key, toml_text)
+from .boundary import BoundaryConfig, boundary_record
 from .records import (LOAD_SCHEMA, PAIR_KEYS, SCHEMA, SECTIONS, SHELL_KINDS, DPDConfig,
                       FluidConfig, ForceLoad, Load, OutputConfig, PairTable, PressureLoad,
                       RunConfig, ShellConfig, SystemConfig, TorsionLoad, TweezersLoad,
-                      check_loads, check_run, check_shell_fits, dpd_record, shell_record,
-                      species_of, table_s3)
+                      check_loads, check_run, check_shell_fits, dpd_record, shell_extent,
+                      shell_record, species_of, table_s3)
 
 __all__ = [
     "ConfigError",
@@ -78,6 +81,7 @@ __all__ = [
     "DPDConfig",
     "RunConfig",
     "OutputConfig",
+    "BoundaryConfig",
     "PressureLoad",
     "TweezersLoad",
     "TorsionLoad",
@@ -101,7 +105,7 @@ __all__ = [
 ]
 
 # Sections that make the system: a restart must match them (and run.dtype).
-_SYSTEM_SECTIONS = ("system", "shell", "fluid", "dpd", "load")
+_SYSTEM_SECTIONS = ("system", "shell", "fluid", "dpd", "load", "boundary")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,6 +119,7 @@ class Config:
       loads: tuple of load records (`PressureLoad`, ...), in the file's order.
       source: TOML text that parses to this config: the file's (`replace_run` writes a
         new one).
+      boundary: `BoundaryConfig` (periodic, or open along x).
 
     Properties: ``species`` (names present, ``water`` first, then gas, shell) and the pair
     tables ``conservative``, ``dissipative``, ``kernel_power`` of ``dpd``.
@@ -128,6 +133,7 @@ class Config:
     output: OutputConfig
     loads: tuple = ()
     source: str = ""
+    boundary: BoundaryConfig = dataclasses.field(default_factory=BoundaryConfig.periodic)
 
     @property
     def species(self) -> tuple[str, ...]:
@@ -155,6 +161,7 @@ class Config:
         for name in PAIR_KEYS:
             data["dpd"][name] = {f"{a}_{b}": v for (a, b), v in getattr(self.dpd, name).items()}
         data["load"] = [load.to_dict() for load in self.loads]
+        data["boundary"] = self.boundary.to_dict()
         return json.dumps(data, default=list)
 
     def same_system(self, config_json: str) -> bool:
@@ -169,6 +176,8 @@ class Config:
         except ValueError:
             return False
         now = json.loads(self.to_json())
+        if isinstance(saved, dict):           # stored before [boundary] existed: periodic
+            saved.setdefault("boundary", BoundaryConfig.periodic().to_dict())
         return (isinstance(saved, dict) and isinstance(saved.get("run"), dict)
                 and all(saved.get(k) == now[k] for k in _SYSTEM_SECTIONS)
                 and saved["run"].get("dtype") == now["run"]["dtype"])
@@ -227,5 +236,13 @@ def parse_config(text: str, base: pathlib.Path | None = None) -> Config:
     check_shell_fits(kind, system, shell)
     dpd = dpd_record(sections["dpd"], species_of(kind), kind)
     loads = check_loads(raw.get("load", []), kind)
+    center = None
+    if shell is not None:
+        center = shell.center if shell.center is not None else tuple(
+            0.5 * b for b in system.box)
+    boundary = boundary_record(
+        sections["boundary"], system.box, system.kT, fluid["water_density"],
+        dpd.conservative[("water", "water")], run.substeps,
+        None if shell is None else shell_extent(kind, shell), center)
     return Config(system, shell, FluidConfig(**fluid), dpd, run,
-                  OutputConfig(**sections["output"]), loads, text)
+                  OutputConfig(**sections["output"]), loads, text, boundary)

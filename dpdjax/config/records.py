@@ -18,6 +18,7 @@ import pathlib
 from collections.abc import Mapping
 from typing import Any, Union
 
+from .boundary import BoundaryConfig
 from .keys import NUMBER, REQUIRED, ConfigError, KeySpec, check_section, schema, toml_key
 
 SHELL_KINDS = ("emb", "gv", "none")
@@ -214,7 +215,8 @@ class ForceLoad(_Load):
 Load = Union[PressureLoad, TweezersLoad, TorsionLoad, ForceLoad]
 
 SECTIONS = {"system": SystemConfig, "shell": ShellConfig, "fluid": FluidConfig,
-            "dpd": DPDConfig, "run": RunConfig, "output": OutputConfig}
+            "dpd": DPDConfig, "run": RunConfig, "output": OutputConfig,
+            "boundary": BoundaryConfig}
 _LOADS = {cls.type: cls for cls in (PressureLoad, TweezersLoad, TorsionLoad, ForceLoad)}
 # {section: {key: KeySpec}}, from the records
 SCHEMA: dict[str, dict[str, KeySpec]] = {name: schema(cls) for name, cls in SECTIONS.items()}

@@ -318,11 +318,12 @@ class TrajectoryWriter:
         group = self.file["observables"]
         for name, values in observables.items():
             values = np.asarray(values)
-            if values.ndim != 1:
+            # series, and an open run's profiles ([samples, bins], dpdjax.obmd)
+            if values.ndim != 1 and not (values.ndim == 2 and name.startswith("profile_")):
                 continue
             if name not in group:
-                _appendable(group, name, (), values.dtype if values.dtype.kind in "iu"
-                            else np.float64)
+                _appendable(group, name, values.shape[1:], values.dtype
+                            if values.dtype.kind in "iu" else np.float64)
             _append(group[name], values)
 
     def append_leaks(self, step: int, leaks: dict):
@@ -359,6 +360,8 @@ def read_trajectory(path) -> dict:
 
 
 _STATE_FIELDS = ("positions", "velocities", "forces", "displacement")
+# the cumulative counters of an open system's state (dpdjax.obmd.OpenState), in order
+_OPEN_COUNTERS = ("inserted", "deleted", "failed", "clipped")
 
 
 def write_checkpoint(path, run, state) -> pathlib.Path:
@@ -389,6 +392,13 @@ def write_checkpoint(path, run, state) -> pathlib.Path:
         for k, v in arrays.items():
             _checked_dataset(f, k, v)
         _checked_dataset(f, "reference_position", np.asarray(state.pairs.reference_position))
+        if getattr(state, "open", None) is not None:        # an open system (dpdjax.obmd)
+            o = state.open
+            _checked_dataset(f, "open/momentum", np.asarray(o.momentum))
+            _checked_dataset(f, "open/counters", np.stack([np.asarray(getattr(o, k))
+                                                           for k in _OPEN_COUNTERS]))
+            f.attrs["open_candidate_capacity"] = int(
+                run.sim.boundary.candidate_capacity)
     os.replace(tmp, path)
     return path
 
@@ -414,6 +424,17 @@ def _checkpoint_contents(f, path, what, allowed) -> dict:
         ("fast_forces",) if "fast_forces" in f else ())
     out = {k: _dataset(f, k, path, what, allowed) for k in names}
     out["checksums"] = text and all(f[k].fletcher32 for k in names)
+    if "open" in f:
+        momentum = _dataset(f, "open/momentum", path, what, allowed)
+        counters = _dataset(f, "open/counters", path, what, allowed)
+        if momentum.shape != (2, 3) or counters.shape != (len(_OPEN_COUNTERS), 2):
+            raise OutputError(f"{what}: {path}: /open has shapes {momentum.shape}, "
+                              f"{counters.shape}, expected (2, 3), "
+                              f"({len(_OPEN_COUNTERS)}, 2); allowed: {allowed}")
+        out["open"] = {"momentum": momentum,
+                       **{k: counters[i] for i, k in enumerate(_OPEN_COUNTERS)},
+                       "candidate_capacity": int(_attr(f, "open_candidate_capacity", path,
+                                                       what, allowed))}
     shape = out["positions"].shape
     for k in names:
         if out[k].ndim != 2 or out[k].shape != shape or shape[1] != 3 or not shape[0]:

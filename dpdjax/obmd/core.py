@@ -58,15 +58,15 @@ import numpy as np
 
 from dpdjax import geometry
 from dpdjax._pytree import dataclass_pytree
-from dpdjax.dpd import forces as _forces
 from dpdjax.dpd import neighbors as _neighbors
 
 if TYPE_CHECKING:
     from dpdjax.simulate import Params, Simulator, State
 
 __all__ = ["OpenBoundary", "BoundaryParams", "OpenState", "init_state", "active",
-           "buffer_weights", "buffer_forces", "step", "sample", "usher_target_energy",
-           "USHER_STREAM"]
+           "buffer_weights", "buffer_forces", "buffer_totals", "step", "slot_mask",
+           "open_slots", "initial_forces", "with_slots", "with_slots_positions",
+           "usher_target_energy", "park_outside", "USHER_STREAM"]
 
 # jax.random stream of the insertions (folded with seed, step, buffer, index): fixed
 # forever (changing it changes every open run). ASCII "OBMD".
@@ -227,7 +227,7 @@ def buffer_weights(boundary: OpenBoundary, positions: jax.Array) -> jax.Array:
     return jnp.where(inside, ramp, jnp.zeros((), positions.dtype))
 
 
-def _buffer_totals(bp: BoundaryParams, momentum, area, time, dt):
+def buffer_totals(bp: BoundaryParams, momentum, area, time, dt):
     """``[2, 3]`` total loads of the left and right buffers (module docstring, 5)."""
     dtype = momentum.dtype
     wave = bp.wave_amplitude * jnp.sin(2.0 * jnp.pi * bp.wave_frequency * time)
@@ -243,7 +243,7 @@ def buffer_forces(boundary: OpenBoundary, bp: BoundaryParams, positions, masses,
     weights = buffer_weights(boundary, positions) * masses[None, :]            # [2, N]
     norm = jnp.sum(weights, axis=1)
     share = weights / jnp.where(norm > 0, norm, 1.0)[:, None]
-    totals = _buffer_totals(bp, momentum, area, time, dt)                        # [2, 3]
+    totals = buffer_totals(bp, momentum, area, time, dt)                        # [2, 3]
     return jnp.einsum("bn,bk->nk", share, totals)
 
 
@@ -396,6 +396,18 @@ def open_slots(sim: Simulator, n: int) -> jax.Array:
     return jnp.asarray(slot_mask(sim.boundary, sim.species_host, n))
 
 
+def park_outside(boundary: OpenBoundary, positions, velocities, species=None):
+    """Host ``(positions, velocities)`` with every bead of the inserted species outside
+    ``[0, L)`` parked (``x = park_x``, at rest): e.g. after a periodic relaxation that
+    let beads drift into the gap."""
+    x = np.array(positions, copy=True)
+    v = np.array(velocities, copy=True)
+    out = slot_mask(boundary, species, len(x)) & ~((x[:, 0] >= 0) & (x[:, 0] < boundary.length))
+    x[out, 0] = boundary.park_x
+    v[out] = 0.0
+    return x, v
+
+
 def initial_forces(sim: Simulator, params: Params, positions, forces) -> jax.Array:
     """``f(t_0)``: ``forces`` (pairs, shell) plus the buffer loads, zero on parked slots."""
     boundary = sim.boundary
@@ -477,66 +489,3 @@ def step(sim: Simulator, params: Params, state: State, axis_name=None) -> State:
     displacement = md.displacement + jnp.where(kept[:, None], delta, zero)
     md = MDState(x, velocities, forces, displacement, step_new, md.seed)
     return State(md, pairs, ostate)
-
-
-# ---------------------------------------------------------------------- sampling
-def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]:
-    """The open run's raw observables: per-x-bin sums over the active beads, the
-    region counts and the boundary's counters.
-
-    Returns:
-      dict with ``bin_count [bins]``, ``bin_mass [bins]``, ``bin_momentum [bins, 3]``,
-      ``bin_kinetic [bins, 4]`` (``sum m v_a v_b`` for xx, yy, zz, xy), ``bin_virial
-      [bins, 4]`` (``sum r_a F_b`` of the pairs, half to each bead's bin, same
-      components), ``region_count [3]`` (left buffer, region of interest, right buffer,
-      beads of the inserted species), ``buffer_load [2, 3]`` (the total loads of the
-      step), ``inserted``, ``deleted``, ``failed``, ``clipped`` (``[2]`` cumulative).
-    """
-    boundary = sim.boundary
-    md = state.md
-    x, v = md.positions, md.velocities
-    n, dtype = x.shape[0], x.dtype
-    dpd = sim.dpd_at(params, md.step)
-    masses = sim.masses(dpd, n).astype(dtype)
-    box = jnp.asarray(sim.box, dtype)
-    is_active = active(boundary, x)
-    bins = boundary.bins
-    width = boundary.length / bins
-    b = jnp.clip(jnp.floor(x[:, 0] / width).astype(jnp.int32), 0, bins - 1)
-    b = jnp.where(is_active, b, bins)                        # parked: the dropped bin
-
-    def per_bin(values):
-        return jax.ops.segment_sum(values, b, bins + 1)[:bins]
-
-    m = jnp.where(is_active, masses, 0.0)
-    pairs_of = ((0, 0), (1, 1), (2, 2), (0, 1))
-    kinetic = jnp.stack([m * v[:, a] * v[:, c] for a, c in pairs_of], axis=1)
-    terms = _forces.pair_terms(x, v, sim.species, state.pairs.idx, dpd, box, md.seed,
-                               md.step, jnp.asarray(params.dt, dtype), sim.noise)
-    live = jnp.concatenate([is_active, jnp.zeros(1, bool)])
-    keep = terms.mask & live[terms.i] & live[terms.j]
-    f = terms.force_vectors(jnp.where(keep, terms.total(), 0.0))
-    sep = terms.separation
-    w = 0.5 * jnp.stack([sep[:, a] * f[:, c] for a, c in pairs_of], axis=1)      # [P, 4]
-    b_pad = jnp.concatenate([b, jnp.full(1, bins, jnp.int32)])
-    virial = (jax.ops.segment_sum(w, b_pad[terms.i], bins + 1)
-              + jax.ops.segment_sum(w, b_pad[terms.j], bins + 1))[:bins]
-    fluid = is_active & open_slots(sim, n)
-    xb, L = boundary.buffer, boundary.length
-    region = jnp.stack([jnp.sum(fluid & (x[:, 0] < xb)),
-                        jnp.sum(fluid & (x[:, 0] >= xb) & (x[:, 0] < L - xb)),
-                        jnp.sum(fluid & (x[:, 0] >= L - xb))]).astype(jnp.int32)
-    ostate = state.open
-    return {
-        "bin_count": per_bin(is_active.astype(jnp.int32)),
-        "bin_mass": per_bin(m),
-        "bin_momentum": per_bin(m[:, None] * v),
-        "bin_kinetic": per_bin(kinetic),
-        "bin_virial": virial,
-        "region_count": region,
-        "buffer_load": _buffer_totals(params.boundary, ostate.momentum, box[1] * box[2],
-                                      md.step * jnp.asarray(params.dt, dtype),
-                                      jnp.asarray(params.dt, dtype)),
-        "inserted": ostate.inserted, "deleted": ostate.deleted, "failed": ostate.failed,
-        "clipped": ostate.clipped,
-    }
