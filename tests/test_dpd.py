@@ -254,6 +254,7 @@ def test_masked_slots_give_finite_gradients():
     assert float(jnp.abs(gp.conservative).sum()) > 0  # a gradient reaches a_ab
 
 
+@pytest.mark.slow
 def test_float32_positions_give_a_float32_step():
     driver, p, x, v = _water_box(4.0, seed=4, dtype=jnp.float32, chunk_steps=20)
     state = driver.init(p, x, v)
@@ -267,6 +268,7 @@ def test_float32_positions_give_a_float32_step():
 # ---------------------------------------------------------------- runs
 
 
+@pytest.mark.slow
 def test_momentum_is_conserved_over_1000_steps():
     driver, p, x, v = _water_box(5.0, seed=5, chunk_steps=500)
     state = driver.init(p, x, v, seed=6)
@@ -286,6 +288,7 @@ def _assert_states_equal(a, b):
         np.testing.assert_array_equal(getattr(a.md, name), getattr(b.md, name), err_msg=name)
 
 
+@pytest.mark.slow
 def test_replay_is_bit_identical_after_forced_reallocation():
     n_half = 150
     driver, p, x, v = _water_box(5.0, seed=7, chunk_steps=50)
@@ -343,6 +346,7 @@ def test_pressure_schedule_switches_parameters_at_the_exact_step():
     assert not np.array_equal(np.asarray(plain.positions), np.asarray(ref.positions))
 
 
+@pytest.mark.slow
 def test_fluid_sample_uses_the_parameters_of_the_run():
     # A run with a = 40 in its Params: the in-run sample of the last step must equal
     # fluid_sample evaluated afterwards with those parameters (to rounding, 1e-12), and
@@ -360,6 +364,7 @@ def test_fluid_sample_uses_the_parameters_of_the_run():
     assert got == pytest.approx(40 / 25 * float(default["pressure_conservative"]), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_largest_one_step_move_is_exact():
     # stats.last_max_move, carried through every step of a chunk, equals the maximum over
     # the same steps run one by one (host differences of the unwrapped displacement), to

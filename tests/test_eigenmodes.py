@@ -52,6 +52,7 @@ def test_mass_and_units(emb_modes):
         dense.frequency_si[6] / np.sqrt(units.EMB_UNITS.f_scale), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_gv_circumferential_modes_are_softer():
     """SI S1 (after S32): circumferential bending of the GV is softer than axial. The
     lowest elastic modes are cross-section (n >= 2) modes, and the first axial mode

@@ -134,6 +134,7 @@ def test_blowup_names_beads_and_step(coupled):
     assert int(result.state.step) == int(state.step)      # the last good state
 
 
+@pytest.mark.slow
 def test_checkpoint_refuses_bad_state(coupled, tmp_path):
     job, state = coupled
     positions = state.positions.at[0, 0].set(jnp.nan)

@@ -78,6 +78,7 @@ def equilibrated_water():
     return np.asarray(state.positions), box
 
 
+@pytest.mark.slow
 def test_same_pairs_on_equilibrated_water(equilibrated_water):
     _assert_same_pairs(*equilibrated_water)
 

@@ -156,6 +156,7 @@ def test_momentum_of_deleted_beads_is_returned_to_the_buffers(wave):
     np.testing.assert_allclose(h1 - h0, [drive, 0.0, 0.0], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_usher_inserts_below_the_target_energy_and_replays_exactly():
     """A control step's insertions end below USHER's target energy, and the same chunk
     from the same state gives the same bits (the insertion randomness is keyed on seed,
@@ -185,6 +186,7 @@ def test_usher_inserts_below_the_target_energy_and_replays_exactly():
         assert 0.5 * 25.0 * np.sum(w * w) < target
 
 
+@pytest.mark.slow
 def test_running_out_of_slots_grows_the_system_and_replays_exactly():
     """With 4 spare slots the buffers' insertions run out of slots; the driver grows
     the system (parked slots appended) and replays the chunk. The run equals, bit for

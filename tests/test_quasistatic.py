@@ -284,6 +284,7 @@ def test_volume_control_returns_the_pressure(sphere_problem):
         qs.solve_volume(problem, EMB, 0.99 * v0, max_updates=1)
 
 
+@pytest.mark.slow
 def test_volume_continuation_follows_the_post_buckled_branch(sphere_problem):
     """Level-2 sphere, R = 4, V stepped down past buckling (pressure-controlled dp_c of
     this mesh: 2737, see the quick experiment). The spherical branch loses stability

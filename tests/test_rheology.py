@@ -136,6 +136,7 @@ def test_dpd_virial_equals_pair_terms():
                                atol=1e-12 * float(jnp.max(jnp.abs(reference))))
 
 
+@pytest.mark.slow
 def test_mass_scaling_maps_trajectories_exactly():
     # m -> lam m, gamma -> sqrt(lam) gamma, dt -> sqrt(lam) dt: the same positions step
     # by step and velocities / sqrt(lam) (rheology docstring), here after 40 steps to

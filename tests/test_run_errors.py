@@ -110,6 +110,7 @@ def test_chunk_blowup_is_raised_before_any_reallocation():
     assert driver.stats.reallocations == 0
 
 
+@pytest.mark.slow
 def test_reallocation_has_a_physical_ceiling():
     # extra capacity of 200 pair slots per bead is > 8x the 13.8 neighbours a bead has
     # within r_c + skin = 1.3 at rho = 3: refused with a one-line reason

@@ -48,6 +48,7 @@ def test_winding_number_inside_and_outside(sphere):
         w_in, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_count_leaks_finds_the_planted_beads(sphere):
     vertices, triangles = sphere
     box = np.array([20.0, 20.0, 20.0])
