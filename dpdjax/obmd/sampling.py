@@ -2,9 +2,21 @@
 
 `sample` records per-x-bin sums over the active beads (count, mass, momentum, kinetic
 and pair-virial tensor components), the region counts and the boundary's counters;
+the pressure tensor is the integrator's momentum flux (below);
 `observables` turns a chunk's samples into profiles and time series on the host:
 density, flow velocity, temperature and pressure tensor per bin, and the region of
 interest's means (what `dpdjax.runner.Job` writes for an open system).
+
+Which pressure. The buffers impose a momentum flux, and the momentum that S81-S84
+carries is ``m u = m v + dt/2 f`` (S81 moves a bead by ``dt u``), its pair forces act at
+the predicted velocities ``v~ = v - dt/2 f / m`` (S82 with lambda = 1/2). So the
+pressure sampled here is ``sum m u u + sum r F(v~)`` per volume: what the momentum
+balance of an open region sets equal to p_xx. The usual virial at the state velocities
+(``sum m v v + sum r F(v)``, `dpdjax.observables.pressure_tensor`) differs from it by
+O(Gamma dt): measured in a periodic box at rho = 3, a = 25, dt = 0.01, 23.47 against
+24.71 for gamma = 21.54, k = 1/4 (Gamma dt = 1.1; the kinetic part 3.01 against 3.72),
+and within 0.1 of each other at gamma = 4.5, k = 1. (With lambda != 1/2 the pair forces
+are taken at ``v``.)
 """
 
 from __future__ import annotations
@@ -30,9 +42,10 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
 
     Returns:
       dict with ``bin_count [bins]``, ``bin_mass [bins]``, ``bin_momentum [bins, 3]``,
-      ``bin_kinetic [bins, 4]`` (``sum m v_a v_b`` for xx, yy, zz, xy), ``bin_virial
-      [bins, 4]`` (``sum r_a F_b`` of the pairs, half to each bead's bin, same
-      components), ``region_count [3]`` (left buffer, region of interest, right buffer,
+      ``bin_kinetic [bins, 4]`` (``sum m v_a v_b`` for xx, yy, zz, xy: the temperature),
+      ``bin_transport [bins, 4]`` and ``bin_transport_momentum [bins, 3]`` (``sum m u_a
+      u_b``, ``sum m u``: the kinetic momentum flux), ``bin_virial [bins, 4]`` (``sum
+      r_a F_b`` of the pairs at ``v~``, half to each bead's bin), ``region_count [3]`` (left buffer, region of interest, right buffer,
       beads of the inserted species), ``buffer_load [2, 3]`` (the total loads of the
       step), ``inserted``, ``deleted``, ``failed``, ``clipped`` (``[2]`` cumulative).
     """
@@ -55,8 +68,12 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
     m = jnp.where(is_active, masses, 0.0)
     pairs_of = ((0, 0), (1, 1), (2, 2), (0, 1))
     kinetic = jnp.stack([m * v[:, a] * v[:, c] for a, c in pairs_of], axis=1)
-    terms = _forces.pair_terms(x, v, sim.species, state.pairs.idx, dpd, box, md.seed,
-                               md.step, jnp.asarray(params.dt, dtype), sim.noise)
+    half = 0.5 * jnp.asarray(params.dt, dtype) * md.forces / masses[:, None]
+    u = v + half                                    # S81's transport velocity
+    transport = jnp.stack([m * u[:, a] * u[:, c] for a, c in pairs_of], axis=1)
+    predicted = v - half if sim.lam == 0.5 else v   # the velocities of the step's force
+    terms = _forces.pair_terms(x, predicted, sim.species, state.pairs.idx, dpd, box,
+                               md.seed, md.step, jnp.asarray(params.dt, dtype), sim.noise)
     live = jnp.concatenate([is_active, jnp.zeros(1, bool)])
     keep = terms.mask & live[terms.i] & live[terms.j]
     f = terms.force_vectors(jnp.where(keep, terms.total(), 0.0))
@@ -76,6 +93,8 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
         "bin_mass": per_bin(m),
         "bin_momentum": per_bin(m[:, None] * v),
         "bin_kinetic": per_bin(kinetic),
+        "bin_transport": per_bin(transport),
+        "bin_transport_momentum": per_bin(m[:, None] * u),
         "bin_virial": virial,
         "region_count": region,
         "buffer_load": buffer_totals(params.boundary, ostate.momentum, box[1] * box[2],
@@ -99,7 +118,8 @@ def observables(boundary, samples: dict, kT_dof: float = 3.0, area: float = 1.0)
       ``{key: [n]}`` series: ``count_left``, ``count_roi``, ``count_right``,
       ``n_active``, ``density_roi``, ``temperature`` (region of interest, velocities
       relative to each bin's mean flow), ``pressure_xx``, ``pressure_water`` (``tr P /
-      3``), ``stress_xy`` (``P_xy``; all three over the region of interest), the
+      3``), ``stress_xy`` (``P_xy``; all three the momentum flux of the module docstring,
+      over the region of interest), the
       cumulative ``inserted_*``, ``deleted_*``, ``failed_*``, ``clipped_*`` (left, right),
       ``load_{left,right}_{x,y}``; and ``profile_*`` ``[n, bins]``: ``density``,
       ``velocity_x``, ``velocity_y``, ``temperature``, ``pressure_xx``, ``stress_xy``.
@@ -112,11 +132,14 @@ def observables(boundary, samples: dict, kT_dof: float = 3.0, area: float = 1.0)
     mass = s["bin_mass"]
     safe = np.where(mass > 0, mass, 1.0)
     velocity = s["bin_momentum"] / safe[..., None]                        # [n, bins, 3]
+    transport_velocity = s["bin_transport_momentum"] / safe[..., None]
     kinetic = s["bin_kinetic"].copy()                                     # xx yy zz xy
+    transport = s["bin_transport"].copy()
     flow = [(0, 0), (1, 1), (2, 2), (0, 1)]
     for c, (a, b) in enumerate(flow):                   # peculiar: minus the bin's flow
         kinetic[..., c] -= mass * velocity[..., a] * velocity[..., b]
-    pressure = (kinetic + s["bin_virial"]) / volume
+        transport[..., c] -= mass * transport_velocity[..., a] * transport_velocity[..., b]
+    pressure = (transport + s["bin_virial"]) / volume
     centres = (np.arange(bins) + 0.5) * width
     roi = (centres > boundary.buffer) & (centres < boundary.length - boundary.buffer)
     n_roi = count[:, roi].sum(1)
