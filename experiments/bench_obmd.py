@@ -40,7 +40,6 @@ def open_case(length, side, control_every, buffer=7.5, seed=0):
     spare = int(0.1 * len(x))
     boundary = obmd.OpenBoundary(
         length=length, buffer=buffer, gap=2.0, species=0, control_every=control_every,
-        candidate_capacity=int(1.5 * 2 * RHO * (buffer + 1) * side * side) + 64,
         bins=int(length))
     x = np.concatenate([x, np.column_stack([np.full(spare, boundary.park_x),
                                             rng.uniform(0, side, (spare, 2))])])

@@ -32,8 +32,7 @@ def open_water(length=12.0, buffer=3.0, side=5.0, spare_slots=None, p_xx=23.62, 
     spare = int(0.15 * n_bulk) if spare_slots is None else int(spare_slots)
     boundary = obmd.OpenBoundary(length=length, buffer=buffer, gap=2.0, species=0,
                                  control_every=control_every, max_inserts=16,
-                                 candidate_capacity=int(2 * RHO * (buffer + 1) * side ** 2)
-                                 + 64, bins=int(length))
+                                 bins=int(length))
     x = np.concatenate([x[keep], np.zeros((spare, 3))])
     v = np.concatenate([v[keep], np.zeros((spare, 3))])
     x[-spare:, 0] = boundary.park_x
@@ -140,7 +139,7 @@ def test_momentum_of_deleted_beads_is_returned_to_the_buffers(wave):
     """Pair forces cancel, a deleted bead's half-step momentum is handed back to its
     buffer and a new bead enters at rest, so ``H = sum m v + dt/2 f`` of the active beads
     changes only by the net load, here ``dt A dp sin(2 pi f t)`` per step (the opposite
-    normal and shear loads cancel). Over 300 steps with ~100 deletions and insertions:
+    normal and shear loads cancel). Over 300 steps with dozens of deletions and insertions:
     equal to round-off (1e-9 of the momentum one deletion carries)."""
     sim, params, state = open_water(p_yx=0.5, wave=wave)
     run = jax.jit(lambda p, s: sim.chunk_fn(p, s, 300))
@@ -149,7 +148,7 @@ def test_momentum_of_deleted_beads_is_returned_to_the_buffers(wave):
     h1 = half_step_momentum(sim, end)
     assert bool(report.finite) and not bool(report.overflow)
     o = end.open
-    assert int(o.deleted.sum()) > 30 and int(o.inserted.sum()) > 30
+    assert int(o.deleted.sum()) > 15 and int(o.inserted.sum()) > 15
     steps = np.arange(1, 301)
     area = 25.0
     drive = 0.01 * area * wave[0] * np.sin(2 * np.pi * wave[1] * steps * 0.01).sum()

@@ -48,7 +48,11 @@ class BoundaryConfig:
                                        "tau_B / dt (Table S2: 10)")
     blend: float = toml_key(NUMBER, 0.25, "positive", "fraction of x_B over which the "
                                                       "buffer load weight rises")
-    control_every: int = toml_key(int, 1, "positive_int", "steps between insertions")
+    control_every: int = toml_key(int, 10, "positive_int",
+                                  "steps between mass-control/insertion steps (10 = "
+                                  "tau_B: each inserts the whole deficit; 1 = LAMMPS's "
+                                  "nfreq 1, 1.6-1.8x the periodic step: every insertion "
+                                  "rebuilds the neighbor list)")
     max_inserts: int = toml_key(int, 32, "positive_int",
                                 "most insertions per buffer and control step")
     usher_energy: float | None = toml_key(NUMBER, None, "positive",

@@ -90,8 +90,9 @@ class OpenBoundary:
       control_every: ``K``, steps between mass-control/insertion steps.
       max_inserts: the most beads inserted into one buffer per control step (a larger
         deficit is inserted over the following control steps; counted as ``clipped``).
-      candidate_capacity: slots for the beads near the buffers that USHER's energy sums
-        over (their count is checked, `OpenState.candidate_overflow`).
+      candidate_capacity: beads per cell of USHER's neighbour grid (cells of side >=
+        r_c over each buffer and r_c beyond it; a fuller cell sets
+        `OpenState.candidate_overflow`: grow and replay).
       usher_iterations: the most USHER moves per insertion (LAMMPS: 40).
       bins: x bins of the sampled profiles over ``[0, L)``.
     """
@@ -104,7 +105,7 @@ class OpenBoundary:
     blend: float = 0.25
     control_every: int = 1
     max_inserts: int = 32
-    candidate_capacity: int = 4096
+    candidate_capacity: int = 16
     usher_iterations: int = 40
     bins: int = 1
 
@@ -176,7 +177,7 @@ class OpenState:
       clipped: ``[2]`` int32 insertions deferred by ``max_inserts``.
       slot_overflow: ``[]`` bool, an insertion found no free slot (grow and replay).
       candidate_overflow: ``[]`` bool, more beads near a buffer than
-        ``candidate_capacity`` (grow and replay).
+        ``candidate_capacity`` in a cell of USHER's grid (grow and replay).
       escaped: ``[]`` bool, a bead of a species that is never deleted left [0, L).
     """
 
@@ -262,9 +263,71 @@ def _usher_energy_force(r, candidates, a, cutoff, box):
     return energy, force
 
 
-def _usher(boundary, bp, start, lo, candidates, a, box, wanted):
+class _UsherGrid:
+    """Static cells of side >= r_c over each buffer and r_c beyond it (x), the whole
+    periodic y, z: USHER's energy of a trial point sums over the 27 cells around it
+    (and the beads inserted before it in the same step) instead of every bead near the
+    buffers."""
+
+    def __init__(self, boundary: OpenBoundary, box):
+        rc = boundary.cutoff
+        span = boundary.buffer + rc
+        self.shape = (max(1, int(span // rc)), max(1, int(box[1] // rc)),
+                      max(1, int(box[2] // rc)))
+        self.size = (span / self.shape[0], float(box[1]) / self.shape[1],
+                     float(box[2]) / self.shape[2])
+        self.origin = (0.0, boundary.length - span)         # x of each side's grid
+        self.cells = int(np.prod(self.shape))
+        self.capacity = int(boundary.candidate_capacity)
+
+    def index(self, r, side):
+        """``(cx, cy, cz)`` int32 of points ``r`` (``[..., 3]``) in grid ``side``."""
+        nx, ny, nz = self.shape
+        x0 = jnp.where(side == 0, self.origin[0], self.origin[1])
+        cx = jnp.floor((r[..., 0] - x0) / self.size[0]).astype(jnp.int32)
+        cy = jnp.floor(r[..., 1] / self.size[1]).astype(jnp.int32) % ny
+        cz = jnp.floor(r[..., 2] / self.size[2]).astype(jnp.int32) % nz
+        return cx, cy, cz
+
+    def flat(self, side, cx, cy, cz):
+        """Row of the table (the empty row ``2 cells`` outside the x range)."""
+        nx, ny, nz = self.shape
+        inside = (cx >= 0) & (cx < nx)
+        row = side * self.cells + (cx * ny + cy % ny) * nz + cz % nz
+        return jnp.where(inside, row, 2 * self.cells)
+
+    def table(self, x, near_side, a_of_bead, far):
+        """``(positions [rows, C, 3], a [rows, C], overflow)`` of the candidates."""
+        n = x.shape[0]
+        rows = 2 * self.cells + 1
+        side = jnp.where(near_side >= 0, near_side, 0)
+        row = jnp.where(near_side >= 0, self.flat(side, *self.index(x, side)), rows - 1)
+        order = jnp.argsort(row, stable=True).astype(jnp.int32)
+        sorted_row = row[order]
+        starts = jnp.searchsorted(sorted_row, jnp.arange(rows, dtype=row.dtype))
+        occupancy = jnp.diff(jnp.concatenate([starts, jnp.asarray([n], starts.dtype)]))
+        slot = jnp.arange(self.capacity)
+        filled = slot[None, :] < occupancy[:, None]
+        filled = filled.at[rows - 1].set(False)
+        member = order[jnp.minimum(starts[:, None] + slot[None, :], n - 1)]
+        positions = jnp.where(filled[..., None], x[member], far)
+        a = jnp.where(filled, a_of_bead[member], 0.0)
+        overflow = jnp.max(occupancy[: rows - 1]) > self.capacity
+        return positions, a, overflow
+
+    def neighbours(self, r, side):
+        """``[27]`` table rows around point ``r`` of grid ``side``."""
+        cx, cy, cz = self.index(r, side)
+        cx = jnp.clip(cx, 0, self.shape[0] - 1)
+        offsets = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1)
+                            for k in (-1, 0, 1)])
+        return self.flat(side, cx + offsets[:, 0], cy + offsets[:, 1], cz + offsets[:, 2])
+
+
+def _usher(boundary, bp, start, lo, candidates, a, box, wanted, gather=None):
     """USHER from ``start`` inside the buffer ``[lo, lo + x_B)``: ``(position, ok)``;
-    no move at all unless ``wanted``."""
+    no move at all unless ``wanted``. ``gather(r) -> (candidates, a)`` picks the
+    neighbours of ``r`` (default: the given ``candidates``, ``a``)."""
     dtype = start.dtype
     cutoff = boundary.cutoff
     hi = lo + boundary.buffer
@@ -275,7 +338,8 @@ def _usher(boundary, bp, start, lo, candidates, a, box, wanted):
 
     def body(carry):
         r, it, _, _ = carry
-        energy, force = _usher_energy_force(r, candidates, a, cutoff, box)
+        near, near_a = (candidates, a) if gather is None else gather(r)
+        energy, force = _usher_energy_force(r, near, near_a, cutoff, box)
         accept = energy < bp.usher_energy
         norm = jnp.sqrt(jnp.sum(force * force))
         stuck = norm < _USHER_MIN_FORCE
@@ -293,9 +357,9 @@ def _usher(boundary, bp, start, lo, candidates, a, box, wanted):
 
 
 def _insert(boundary: OpenBoundary, bp: BoundaryParams, a_row, slots, species, x, seed,
-            step, box, dt, ostate: OpenState):
+            step, box, dt, ostate: OpenState, box_host):
     """Mass control and USHER insertions into both buffers: ``(x, inserted [N] bool,
-    ostate)``."""
+    ostate)``; ``box_host`` the static box (USHER's grid)."""
     n = x.shape[0]
     dtype = x.dtype
     L, xb, rc = boundary.length, boundary.buffer, boundary.cutoff
@@ -308,17 +372,16 @@ def _insert(boundary: OpenBoundary, bp: BoundaryParams, a_row, slots, species, x
     wanted = jnp.maximum(-jnp.trunc(excess), 0.0).astype(jnp.int32)            # [2]
     todo = jnp.minimum(wanted, m_max)
 
-    # the beads whose energy USHER sums: active ones within r_c of a buffer
-    near = is_active & ((x[:, 0] < xb + rc) | (x[:, 0] >= L - xb - rc))
-    capacity = boundary.candidate_capacity
-    (cand,) = jnp.nonzero(near, size=capacity, fill_value=n)
+    # the beads whose energy USHER sums: active ones within r_c of a buffer, in the
+    # cells of _UsherGrid; the step's new beads in a short list of their own
+    grid = _UsherGrid(boundary, box_host)
+    near_side = jnp.where(is_active & (x[:, 0] < xb + rc), 0,
+                          jnp.where(is_active & (x[:, 0] >= L - xb - rc), 1, -1))
     far = jnp.asarray([boundary.park_x, 0.0, 0.0], dtype)
-    padded = jnp.concatenate([x, far[None, :]])
-    cand_x = jnp.concatenate([padded[cand], jnp.broadcast_to(far, (2 * m_max, 3))])
-    species_p = jnp.concatenate([species, jnp.zeros(1, species.dtype)])
-    cand_a = jnp.concatenate([jnp.where(cand < n, a_row[species_p[cand]], 0.0),
-                              jnp.full(2 * m_max, a_row[boundary.species])]).astype(dtype)
-    candidate_overflow = jnp.sum(near) > capacity
+    cells_x, cells_a, candidate_overflow = grid.table(
+        x, near_side, a_row[species].astype(dtype), far)
+    new_x = jnp.broadcast_to(far, (2 * m_max, 3))
+    new_a = jnp.full(2 * m_max, a_row[boundary.species], dtype)
 
     free = slots & ~is_active
     (free_ids,) = jnp.nonzero(free, size=2 * m_max, fill_value=n)
@@ -327,7 +390,7 @@ def _insert(boundary: OpenBoundary, bp: BoundaryParams, a_row, slots, species, x
                              step.astype(jnp.uint32))
 
     def one(k, carry):
-        x, cand_x, used, inserted, failed, overflow = carry
+        x, new_x, used, inserted, failed, overflow = carry
         side = k // m_max
         index = k % m_max
         want = index < todo[side]
@@ -335,22 +398,27 @@ def _insert(boundary: OpenBoundary, bp: BoundaryParams, a_row, slots, species, x
         lo = jnp.where(side == 0, 0.0, L - xb).astype(dtype)
         u = jax.random.uniform(jax.random.fold_in(key, k), (3,), dtype)
         start = jnp.stack([lo + xb * u[0], box[1] * u[1], box[2] * u[2]])
-        r, ok = _usher(boundary, bp, start, lo, cand_x, cand_a, box, want)
+        def gather(r):
+            rows = grid.neighbours(r, side)
+            return (jnp.concatenate([cells_x[rows].reshape(-1, 3), new_x]),
+                    jnp.concatenate([cells_a[rows].reshape(-1), new_a]))
+
+        r, ok = _usher(boundary, bp, start, lo, None, None, box, want, gather)
         has_slot = slot < n
         place = want & ok & has_slot
         row = jnp.minimum(slot, n - 1)
         x = x.at[row].set(jnp.where(place, r, x[row]))
-        cand_x = cand_x.at[capacity + k].set(jnp.where(place, r, cand_x[capacity + k]))
+        new_x = new_x.at[k].set(jnp.where(place, r, new_x[k]))
         add = jnp.zeros(2, jnp.int32).at[side].set(1)
         inserted = inserted + jnp.where(place, add, 0)
         failed = failed + jnp.where(want & ~ok, add, 0)
         overflow = overflow | (want & ok & ~has_slot)
         used = used + place.astype(jnp.int32)
-        return x, cand_x, used, inserted, failed, overflow
+        return x, new_x, used, inserted, failed, overflow
 
     zero2 = jnp.zeros(2, jnp.int32)
     x_new, _, _, inserted, failed, overflow = jax.lax.fori_loop(
-        0, 2 * m_max, one, (x, cand_x, jnp.zeros((), jnp.int32), zero2, zero2,
+        0, 2 * m_max, one, (x, new_x, jnp.zeros((), jnp.int32), zero2, zero2,
                             jnp.zeros((), bool)))
     new = slots & ~is_active & active(boundary, x_new)
     ostate = ostate.replace(inserted=ostate.inserted + inserted,
@@ -469,7 +537,7 @@ def step(sim: Simulator, params: Params, state: State, axis_name=None) -> State:
     def insert(args):
         x, ostate = args
         x, _, ostate = _insert(boundary, bp, a_row, slots, species, x, md.seed, step_new,
-                               box, dt, ostate)
+                               box, dt, ostate, np.asarray(sim.box, float))
         return x, ostate
 
     x, ostate = jax.lax.cond(step_new % boundary.control_every == 0, insert,

@@ -13,11 +13,16 @@ from dpdjax.config.boundary import GAP
 from .core import BoundaryParams, OpenBoundary
 
 __all__ = ["periodic_box", "open_boundary", "boundary_params", "open_fluid", "spare_slots",
-           "CANDIDATE_SLACK"]
+           "usher_cell_capacity", "CANDIDATE_SLACK"]
 
-# USHER's candidate slots over the beads expected within r_c of the two buffers at the
-# bulk density (a denser fluid overflows, grows and replays: nothing is lost).
-CANDIDATE_SLACK = 1.5
+# USHER's cells (side >= r_c, volume <= ~1.3 r_c^3) hold this many times the beads
+# expected at the bulk density (a fuller cell grows the grid and replays: nothing lost).
+CANDIDATE_SLACK = 3.0
+
+
+def usher_cell_capacity(density: float) -> int:
+    """Beads per USHER cell: `CANDIDATE_SLACK` x the bulk count of a 1.3 r_c^3 cell."""
+    return max(8, int(math.ceil(CANDIDATE_SLACK * density * 1.3)))
 
 
 def periodic_box(config) -> np.ndarray:
@@ -33,14 +38,12 @@ def open_boundary(config, params) -> OpenBoundary | None:
     b = config.boundary
     if not b.is_open:
         return None
-    length, ly, lz = (float(v) for v in config.system.box)
-    rho = config.fluid.water_density
-    expected = 2 * rho * (b.buffer + params.cutoff) * ly * lz
+    length = float(config.system.box[0])
     return OpenBoundary(length=length, buffer=b.buffer, gap=GAP,
                         species=params.index("water"), cutoff=params.cutoff,
                         blend=b.blend, control_every=b.control_every,
                         max_inserts=b.max_inserts,
-                        candidate_capacity=int(math.ceil(CANDIDATE_SLACK * expected)) + 64,
+                        candidate_capacity=usher_cell_capacity(config.fluid.water_density),
                         usher_iterations=b.usher_iterations, bins=b.bins)
 
 
