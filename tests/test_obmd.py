@@ -281,3 +281,37 @@ def test_open_run_restart_is_bit_identical_and_grows(tmp_path):
     for field in ("inserted", "deleted", "failed", "momentum"):
         np.testing.assert_array_equal(np.asarray(getattr(straight.state.open, field)),
                                       np.asarray(getattr(resumed.state.open, field)))
+
+
+def test_open_observables_turn_bin_sums_into_profiles():
+    """`obmd.observables` on hand-made bin sums: density = count / bin volume, flow =
+    momentum / mass, k_BT from the peculiar kinetic sums, p_xx = (peculiar transport
+    kinetic + virial) / volume, region means over the bins inside the region of
+    interest. Exact arithmetic (float64 round-off)."""
+    boundary = obmd.OpenBoundary(length=4.0, buffer=1.0, gap=2.0, species=0, bins=4)
+    area = 2.0                                    # bins of volume 2
+    count = np.array([[2, 6, 6, 2]])
+    mass = count.astype(float)
+    momentum = np.zeros((1, 4, 3))
+    momentum[0, :, 1] = [0.0, 3.0, -3.0, 0.0]     # v_y = 0.5, -0.5 in the region
+    kinetic = np.zeros((1, 4, 4))
+    kinetic[0, :, :3] = 6.0                       # sum m v_a v_a per component
+    kinetic[0, 1, 1] += 6 * 0.25                  # plus the flow's m v_y^2
+    kinetic[0, 2, 1] += 6 * 0.25
+    transport = kinetic.copy()
+    virial = np.zeros((1, 4, 4))
+    virial[0, :, 0] = 10.0
+    samples = {"bin_count": count, "bin_mass": mass, "bin_momentum": momentum,
+               "bin_kinetic": kinetic, "bin_transport": transport,
+               "bin_transport_momentum": momentum, "bin_virial": virial,
+               "region_count": np.array([[2, 12, 2]]),
+               "buffer_load": np.zeros((1, 2, 3)), "inserted": np.zeros((1, 2)),
+               "deleted": np.zeros((1, 2)), "failed": np.zeros((1, 2)),
+               "clipped": np.zeros((1, 2))}
+    out = obmd.observables(boundary, samples, area=area)
+    np.testing.assert_allclose(out["profile_density"][0], [1.0, 3.0, 3.0, 1.0])
+    np.testing.assert_allclose(out["profile_velocity_y"][0], [0.0, 0.5, -0.5, 0.0])
+    np.testing.assert_allclose(out["temperature"], [18.0 / 18.0])   # 3 x 6 / (3 x 6)
+    np.testing.assert_allclose(out["pressure_xx"], [(6.0 + 10.0) / 2.0])
+    np.testing.assert_allclose(out["density_roi"], [3.0])
+    np.testing.assert_allclose(out["count_roi"], [12])
