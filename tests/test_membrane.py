@@ -54,6 +54,7 @@ def _rotation(seed):
     return q * np.sign(np.linalg.det(q))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["emb", "gv", "sheet"])
 def test_stress_free_state_has_zero_energy_and_force(kind):
     mesh, ref = _setup(kind)

@@ -132,6 +132,7 @@ def test_wall_beads_search_the_fluid_but_not_each_other():
     assert a.cell_list_capacity == fluid_only.cell_list_capacity
 
 
+@pytest.mark.slow
 def test_list_order_depends_only_on_the_reference_positions():
     # re-allocating with other capacities gives the same pairs in the same slots, the
     # basis of the bit-identical replay after an overflow

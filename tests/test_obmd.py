@@ -61,6 +61,7 @@ def pair_set(idx, n):
     return set(map(tuple, idx[:, keep].T.tolist()))
 
 
+@pytest.mark.slow
 def test_parked_slots_are_in_no_pair_and_do_not_trigger_rebuilds():
     """The cell list with ``open_x`` lists exactly the pairs of the active beads (the
     same set as a list built without the parked ones), and parking a bead is not a move
@@ -134,6 +135,7 @@ def half_step_momentum(sim, state):
             + 0.005 * np.asarray(md.forces)[act].sum(0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wave", [(0.0, 0.0), (3.0, 0.2)])
 def test_momentum_of_deleted_beads_is_returned_to_the_buffers(wave):
     """Pair forces cancel, a deleted bead's half-step momentum is handed back to its

@@ -104,6 +104,7 @@ def test_unbalanced_load_is_flagged(sphere_problem):
     assert not eq.converged and "not balanced" in eq.message
 
 
+@pytest.mark.slow
 def test_prescribed_displacements_are_exact():
     """Prescribed DOFs are eliminated, so they hold to the last bit."""
     mesh = sheet(4.0, 2.0, 0.5)

@@ -116,6 +116,7 @@ def test_yeh_hummer_correction():
     assert rh.yeh_hummer(0.8, 8.0) == pytest.approx(2.837297 / (6 * math.pi * 0.8 * 8.0))
 
 
+@pytest.mark.slow
 def test_dpd_virial_equals_pair_terms():
     # The lean kernel against the PairTerms path, three species with mixed kernel powers
     # (float64: round-off, 1e-12).
