@@ -233,13 +233,17 @@ class Job:
         system = self.system
         positions = np.asarray(positions)
         chunk = min(self.chunk_steps, steps)
+        # an open system's parked slots (x >= L) sit out the periodic relaxation
+        moving = (np.ones(len(positions), bool) if self.sim.boundary is None
+                  else positions[:, 0] < self.sim.boundary.length)
         driver, _, state = relax_around_fixed_shell(
-            system.params, system.box, system.species, positions, steps, dt,
-            engine_options(self.config, system.params), self.config.system.seed + 7919,
+            system.params, system.box, system.species[moving], positions[moving], steps,
+            dt, engine_options(self.config, system.params), self.config.system.seed + 7919,
             float(self.config.system.kT), chunk, self.dtype)
         is_shell = (system.species == system.species_id("shell") if system.shell is not None
                     else np.zeros(system.n_beads, bool))
-        relaxed = np.asarray(state.positions).copy()
+        relaxed = positions.copy()
+        relaxed[moving] = np.asarray(state.positions)
         relaxed[is_shell] = positions[is_shell]
         self.relax_stats = {"steps": max(1, steps // chunk) * chunk, "dt": dt,
                             "max_move": float(driver.stats.last_max_move)}

@@ -480,8 +480,9 @@ def build_system(config: Config, gas_count: int | None = None
     sites, inside, distance, site_volume = sites_for(fluid.water_density)
     clear = distance >= fluid.exclusion
     water = _thin(sites[~inside & clear], fluid.water_density, site_volume, rng)
-    if config.boundary.is_open:
-        water = open_setup.open_fluid(config, water, rng)
+    if config.boundary.is_open:               # thin buffers unless a relaxation follows
+        water = open_setup.open_fluid(
+            config, water, rng, thin=shell is None or config.run.equilibrate_steps == 0)
     parts = [vertices]
     species = [np.full(len(vertices), params.index("shell") if shell else 0)]
     gas = np.zeros((0, 3))

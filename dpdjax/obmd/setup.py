@@ -61,14 +61,20 @@ def boundary_params(config) -> BoundaryParams | None:
         usher_energy=b.usher_energy, usher_step=b.usher_step)
 
 
-def open_fluid(config, water: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def open_fluid(config, water: np.ndarray, rng: np.random.Generator,
+               thin: bool = True) -> np.ndarray:
     """The start's water of an open system: only the open region ``0 <= x < L``, and in
     the buffers a random alpha_B of it (the mass control's target, so that the start
-    does not first drain the buffers: a piston-like transient of the whole region)."""
+    does not first drain the buffers: a piston-like transient of the whole region).
+    ``thin = False`` keeps the buffers full: a periodic relaxation before the run (a
+    shell's, `dpdjax.runner.Job.relax_fluid`) would spread the region's water into thin
+    buffers and leave the whole box at ~2/3 of the density."""
     b = config.boundary
     length = float(config.system.box[0])
     x = water[:, 0]
     water = water[(x >= 0) & (x < length)]
+    if not thin:
+        return water
     x = water[:, 0]
     in_buffer = (x < b.buffer) | (x >= length - b.buffer)
     keep = ~in_buffer | (rng.uniform(size=len(water)) < b.alpha)
