@@ -37,8 +37,9 @@ if TYPE_CHECKING:
 __all__ = ["sample", "observables"]
 
 def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]:
-    """The open run's raw observables: per-x-bin sums over the active beads, the
-    region counts and the boundary's counters.
+    """The open run's raw observables: per-x-bin sums over the active beads of the
+    inserted species (water; pairs of two such beads in the virial), the region counts
+    and the boundary's counters.
 
     Returns:
       dict with ``bin_count [bins]``, ``bin_mass [bins]``, ``bin_momentum [bins, 3]``,
@@ -56,16 +57,18 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
     dpd = sim.dpd_at(params, md.step)
     masses = sim.masses(dpd, n).astype(dtype)
     box = jnp.asarray(sim.box, dtype)
-    is_active = active(boundary, x)
+    # the profiles are the inserted species' (water): a shell's vertices and its gas
+    # sit in some bins with forces the pair virial does not see (the membrane's)
+    fluid = active(boundary, x) & open_slots(sim, n)
     bins = boundary.bins
     width = boundary.length / bins
     b = jnp.clip(jnp.floor(x[:, 0] / width).astype(jnp.int32), 0, bins - 1)
-    b = jnp.where(is_active, b, bins)                        # parked: the dropped bin
+    b = jnp.where(fluid, b, bins)                        # parked: the dropped bin
 
     def per_bin(values):
         return jax.ops.segment_sum(values, b, bins + 1)[:bins]
 
-    m = jnp.where(is_active, masses, 0.0)
+    m = jnp.where(fluid, masses, 0.0)
     pairs_of = ((0, 0), (1, 1), (2, 2), (0, 1))
     kinetic = jnp.stack([m * v[:, a] * v[:, c] for a, c in pairs_of], axis=1)
     half = 0.5 * jnp.asarray(params.dt, dtype) * md.forces / masses[:, None]
@@ -74,7 +77,7 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
     predicted = v - half if sim.lam == 0.5 else v   # the velocities of the step's force
     terms = _forces.pair_terms(x, predicted, sim.species, state.pairs.idx, dpd, box,
                                md.seed, md.step, jnp.asarray(params.dt, dtype), sim.noise)
-    live = jnp.concatenate([is_active, jnp.zeros(1, bool)])
+    live = jnp.concatenate([fluid, jnp.zeros(1, bool)])
     keep = terms.mask & live[terms.i] & live[terms.j]
     f = terms.force_vectors(jnp.where(keep, terms.total(), 0.0))
     sep = terms.separation
@@ -82,14 +85,13 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
     b_pad = jnp.concatenate([b, jnp.full(1, bins, jnp.int32)])
     virial = (jax.ops.segment_sum(w, b_pad[terms.i], bins + 1)
               + jax.ops.segment_sum(w, b_pad[terms.j], bins + 1))[:bins]
-    fluid = is_active & open_slots(sim, n)
     xb, L = boundary.buffer, boundary.length
     region = jnp.stack([jnp.sum(fluid & (x[:, 0] < xb)),
                         jnp.sum(fluid & (x[:, 0] >= xb) & (x[:, 0] < L - xb)),
                         jnp.sum(fluid & (x[:, 0] >= L - xb))]).astype(jnp.int32)
     ostate = state.open
     return {
-        "bin_count": per_bin(is_active.astype(jnp.int32)),
+        "bin_count": per_bin(fluid.astype(jnp.int32)),
         "bin_mass": per_bin(m),
         "bin_momentum": per_bin(m[:, None] * v),
         "bin_kinetic": per_bin(kinetic),
