@@ -307,23 +307,20 @@ class Job:
     def _restore_open(self, c: dict):
         """The `dpdjax.obmd.OpenState` of a checkpoint, the driver's system grown to the
         checkpoint's slots and USHER candidates first (a run that grew)."""
-        import dataclasses as dc
-
         o = c["open"]
         extra = c["positions"].shape[0] - self.system.n_beads
         if extra < 0:
             raise ValueError(f"restart: the checkpoint has {c['positions'].shape[0]} "
                              f"beads, the config's system {self.system.n_beads}; allowed: "
                              "at least the system's")
-        boundary = dc.replace(self.sim.boundary,
+        boundary = dataclasses.replace(self.sim.boundary,
                               candidate_capacity=int(o["candidate_capacity"]))
         if extra or boundary.candidate_capacity != self.sim.boundary.candidate_capacity:
             self.driver.grow_to(extra, boundary)
         dtype = self.dtype
         false = jnp.zeros((), bool)
-        return obmd.OpenState(jnp.asarray(o["momentum"], dtype),
-                              *(jnp.asarray(o[k], jnp.int32)
-                                for k in ("inserted", "deleted", "failed", "clipped")),
+        counters = (jnp.asarray(o[k], jnp.int32) for k in io.hdf5.OPEN_COUNTERS)
+        return obmd.OpenState(jnp.asarray(o["momentum"], dtype), *counters,
                               false, false, false)
 
     # ----------------------------------------------------------------- host observables

@@ -432,10 +432,11 @@ class Simulator:
         positions = jnp.mod(positions, jnp.asarray(self.box, positions.dtype))
         seed = jnp.asarray(seed, jnp.uint32)
         if self.boundary is not None:
+            step = jnp.asarray(step, jnp.int32)
             forces = obmd.initial_forces(self, params, positions, self.force(
-                params, positions, velocities, jnp.asarray(step, jnp.int32), pairs, seed))
+                params, positions, velocities, step, pairs, seed), step)
             md = integrate.MDState(positions, velocities, forces, jnp.zeros_like(positions),
-                                   jnp.asarray(step, jnp.int32), seed)
+                                   step, seed)
             return State(md, pairs, obmd.init_state(positions.dtype))
         if self.impulse:
             md = impulse.init_md(self, params, positions, velocities, pairs, seed, step)

@@ -361,7 +361,7 @@ def read_trajectory(path) -> dict:
 
 _STATE_FIELDS = ("positions", "velocities", "forces", "displacement")
 # the cumulative counters of an open system's state (dpdjax.obmd.OpenState), in order
-_OPEN_COUNTERS = ("inserted", "deleted", "failed", "clipped")
+OPEN_COUNTERS = ("inserted", "deleted", "failed", "clipped")
 
 
 def write_checkpoint(path, run, state) -> pathlib.Path:
@@ -396,7 +396,7 @@ def write_checkpoint(path, run, state) -> pathlib.Path:
             o = state.open
             _checked_dataset(f, "open/momentum", np.asarray(o.momentum))
             _checked_dataset(f, "open/counters", np.stack([np.asarray(getattr(o, k))
-                                                           for k in _OPEN_COUNTERS]))
+                                                           for k in OPEN_COUNTERS]))
             f.attrs["open_candidate_capacity"] = int(
                 run.sim.boundary.candidate_capacity)
     os.replace(tmp, path)
@@ -427,12 +427,12 @@ def _checkpoint_contents(f, path, what, allowed) -> dict:
     if "open" in f:
         momentum = _dataset(f, "open/momentum", path, what, allowed)
         counters = _dataset(f, "open/counters", path, what, allowed)
-        if momentum.shape != (2, 3) or counters.shape != (len(_OPEN_COUNTERS), 2):
+        if momentum.shape != (2, 3) or counters.shape != (len(OPEN_COUNTERS), 2):
             raise OutputError(f"{what}: {path}: /open has shapes {momentum.shape}, "
                               f"{counters.shape}, expected (2, 3), "
-                              f"({len(_OPEN_COUNTERS)}, 2); allowed: {allowed}")
+                              f"({len(OPEN_COUNTERS)}, 2); allowed: {allowed}")
         out["open"] = {"momentum": momentum,
-                       **{k: counters[i] for i, k in enumerate(_OPEN_COUNTERS)},
+                       **{k: counters[i] for i, k in enumerate(OPEN_COUNTERS)},
                        "candidate_capacity": int(_attr(f, "open_candidate_capacity", path,
                                                        what, allowed))}
     shape = out["positions"].shape

@@ -103,7 +103,7 @@ class OpenBoundary:
     species: int
     cutoff: float = 1.0
     blend: float = 0.25
-    control_every: int = 1
+    control_every: int = 10
     max_inserts: int = 32
     candidate_capacity: int = 16
     usher_iterations: int = 40
@@ -324,10 +324,10 @@ class _UsherGrid:
         return self.flat(side, cx + offsets[:, 0], cy + offsets[:, 1], cz + offsets[:, 2])
 
 
-def _usher(boundary, bp, start, lo, candidates, a, box, wanted, gather=None):
+def _usher(boundary, bp, start, lo, gather, box, wanted):
     """USHER from ``start`` inside the buffer ``[lo, lo + x_B)``: ``(position, ok)``;
-    no move at all unless ``wanted``. ``gather(r) -> (candidates, a)`` picks the
-    neighbours of ``r`` (default: the given ``candidates``, ``a``)."""
+    no move at all unless ``wanted``. ``gather(r) -> (positions, a)`` gives the
+    neighbours whose energy is summed at ``r``."""
     dtype = start.dtype
     cutoff = boundary.cutoff
     hi = lo + boundary.buffer
@@ -338,7 +338,7 @@ def _usher(boundary, bp, start, lo, candidates, a, box, wanted, gather=None):
 
     def body(carry):
         r, it, _, _ = carry
-        near, near_a = (candidates, a) if gather is None else gather(r)
+        near, near_a = gather(r)
         energy, force = _usher_energy_force(r, near, near_a, cutoff, box)
         accept = energy < bp.usher_energy
         norm = jnp.sqrt(jnp.sum(force * force))
@@ -358,8 +358,8 @@ def _usher(boundary, bp, start, lo, candidates, a, box, wanted, gather=None):
 
 def _insert(boundary: OpenBoundary, bp: BoundaryParams, a_row, slots, species, x, seed,
             step, box, dt, ostate: OpenState, box_host):
-    """Mass control and USHER insertions into both buffers: ``(x, inserted [N] bool,
-    ostate)``; ``box_host`` the static box (USHER's grid)."""
+    """Mass control and USHER insertions into both buffers: ``(x, ostate)``;
+    ``box_host`` the static box (USHER's grid)."""
     n = x.shape[0]
     dtype = x.dtype
     L, xb, rc = boundary.length, boundary.buffer, boundary.cutoff
@@ -403,7 +403,7 @@ def _insert(boundary: OpenBoundary, bp: BoundaryParams, a_row, slots, species, x
             return (jnp.concatenate([cells_x[rows].reshape(-1, 3), new_x]),
                     jnp.concatenate([cells_a[rows].reshape(-1), new_a]))
 
-        r, ok = _usher(boundary, bp, start, lo, None, None, box, want, gather)
+        r, ok = _usher(boundary, bp, start, lo, gather, box, want)
         has_slot = slot < n
         place = want & ok & has_slot
         row = jnp.minimum(slot, n - 1)
@@ -420,13 +420,12 @@ def _insert(boundary: OpenBoundary, bp: BoundaryParams, a_row, slots, species, x
     x_new, _, _, inserted, failed, overflow = jax.lax.fori_loop(
         0, 2 * m_max, one, (x, new_x, jnp.zeros((), jnp.int32), zero2, zero2,
                             jnp.zeros((), bool)))
-    new = slots & ~is_active & active(boundary, x_new)
     ostate = ostate.replace(inserted=ostate.inserted + inserted,
                             failed=ostate.failed + failed,
                             clipped=ostate.clipped + (wanted - todo),
                             slot_overflow=ostate.slot_overflow | overflow,
                             candidate_overflow=ostate.candidate_overflow | candidate_overflow)
-    return x_new, new, ostate
+    return x_new, ostate
 
 
 def with_slots_positions(positions, extra: int, boundary: OpenBoundary):
@@ -476,16 +475,16 @@ def park_outside(boundary: OpenBoundary, positions, velocities, species=None):
     return x, v
 
 
-def initial_forces(sim: Simulator, params: Params, positions, forces) -> jax.Array:
-    """``f(t_0)``: ``forces`` (pairs, shell) plus the buffer loads, zero on parked slots."""
+def initial_forces(sim: Simulator, params: Params, positions, forces, step) -> jax.Array:
+    """``f(t_0)`` at ``step``: ``forces`` (pairs, shell) plus the buffer loads, zero on
+    parked slots."""
     boundary = sim.boundary
     dtype = positions.dtype
-    dpd = sim.dpd_at(params, 0)
-    masses = sim.masses(dpd, positions.shape[0]).astype(dtype)
+    dt = jnp.asarray(params.dt, dtype)
+    masses = sim.masses(sim.dpd_at(params, step), positions.shape[0]).astype(dtype)
     box = jnp.asarray(sim.box, dtype)
     load = buffer_forces(boundary, params.boundary, positions, masses,
-                         jnp.zeros((2, 3), dtype), box[1] * box[2], jnp.zeros((), dtype),
-                         jnp.asarray(params.dt, dtype))
+                         jnp.zeros((2, 3), dtype), box[1] * box[2], step * dt, dt)
     return jnp.where(active(boundary, positions)[:, None], forces + load, 0.0)
 
 
@@ -536,7 +535,7 @@ def step(sim: Simulator, params: Params, state: State, axis_name=None) -> State:
 
     def insert(args):
         x, ostate = args
-        x, _, ostate = _insert(boundary, bp, a_row, slots, species, x, md.seed, step_new,
+        x, ostate = _insert(boundary, bp, a_row, slots, species, x, md.seed, step_new,
                                box, dt, ostate, np.asarray(sim.box, float))
         return x, ostate
 
