@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dpdjax._pytree import Replace
 from dpdjax import mesh as meshlib
 from dpdjax.dpd import make_parameters
 from dpdjax.dpd.defaults import DEFAULT_CONSERVATIVE, DEFAULT_DISSIPATIVE, DEFAULT_KERNEL_POWER
@@ -68,7 +69,7 @@ MAX_INITIAL_SLIP_IN_H = 20.0
 
 
 @dataclasses.dataclass(frozen=True)
-class CouetteSpec:
+class CouetteSpec(Replace):
     """What a Couette run varies (defaults: the full runs of ``experiments/no_slip.py``).
 
     Attributes:
@@ -103,9 +104,6 @@ class CouetteSpec:
     bin_width: float = 0.2
     fit_margin: float = 1.5
     initial_slip: float | None = None
-
-    def replace(self, **changes) -> "CouetteSpec":
-        return dataclasses.replace(self, **changes)
 
 
 QUICK = CouetteSpec(lx=5.0, ly=3.0, thermalize=1.0, pilot=1.0, equilibrate=1.0,

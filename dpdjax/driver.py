@@ -207,11 +207,14 @@ class Driver:
             return tree
         return jax.device_put(tree, self.sharding)
 
-    def allocate(self, positions, extra_capacity: int | None = None) -> _neighbors.PairList:
-        """The neighbor list at ``positions`` (``[R, N, 3]`` with replicas, one capacity)."""
+    def allocate(self, positions, extra_capacity: int | None = None,
+                 capacity: tuple[int, ...] | None = None) -> _neighbors.PairList:
+        """The neighbor list at ``positions`` (``[R, N, 3]`` with replicas, one capacity);
+        ``capacity`` (one replica): the buffer sizes of `neighbors.capacity_of` instead of
+        measured ones (a restart: the list it saved)."""
         extra = self.stats.extra_capacity if extra_capacity is None else int(extra_capacity)
         if self.replicas is None:
-            return self.sim.allocate(positions, extra)
+            return self.sim.allocate(positions, extra, capacity=capacity)
         positions = np.asarray(positions)
         if positions.shape[0] != self.replicas:
             raise ValueError(f"positions: {positions.shape[0]} replicas; allowed: "

@@ -298,7 +298,8 @@ class Job:
                              "boundary.type; allowed: the checkpoint's boundary")
         if self.sim.boundary is not None:
             open_state = self._restore_open(c)
-        pairs = self.driver.allocate(jnp.asarray(c["reference_position"]))
+        pairs = self.driver.allocate(jnp.asarray(c["reference_position"]),
+                                     capacity=c.get("list_capacity"))
         self._set_leak_capacity(np.asarray(c["positions"]))
         state = State(md, pairs, open_state)
         self.check_step(state)

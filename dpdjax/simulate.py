@@ -59,7 +59,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dpdjax import geometry, impulse, integrate, obmd, sampling
-from dpdjax._pytree import dataclass_pytree as _dataclass_pytree
+from dpdjax._pytree import Replace, dataclass_pytree
 from dpdjax import membrane as mb
 from dpdjax.checkpointed import checkpointed_scan
 from dpdjax.dpd import cell_list as _cell_list
@@ -76,8 +76,9 @@ __all__ = ["Params", "State", "Report", "Shell", "Simulator", "rollout", "cast_p
 SAMPLES = (None, "fluid", "coupled")
 
 
+@dataclass_pytree
 @dataclasses.dataclass(frozen=True)
-class Params:
+class Params(Replace):
     """Every number of a run that may change without a recompilation (a pytree).
 
     Attributes:
@@ -100,13 +101,8 @@ class Params:
     loads: tuple = ()
     boundary: Any = None
 
-    def replace(self, **changes) -> "Params":
-        return dataclasses.replace(self, **changes)
 
-
-_dataclass_pytree(Params)
-
-
+@dataclass_pytree
 @dataclasses.dataclass(frozen=True)
 class State:
     """The dynamic state of a run (a pytree): integrator state, neighbor list and, in an
@@ -116,26 +112,15 @@ class State:
     pairs: _neighbors.PairList
     open: Any = None
 
-    @property
-    def positions(self) -> jax.Array:
-        return self.md.positions
-
-    @property
-    def velocities(self) -> jax.Array:
-        return self.md.velocities
-
-    @property
-    def step(self) -> jax.Array:
-        return self.md.step
-
-    @property
-    def seed(self) -> jax.Array:
-        return self.md.seed
+    # the integrator state's arrays, read through
+    positions = property(lambda self: self.md.positions, doc="``[N, 3]`` positions.")
+    velocities = property(lambda self: self.md.velocities, doc="``[N, 3]`` velocities.")
+    step = property(lambda self: self.md.step, doc="``[]`` step counter.")
+    seed = property(lambda self: self.md.seed, doc="``[]`` noise seed.")
 
 
-_dataclass_pytree(State)
 
-
+@dataclass_pytree
 @dataclasses.dataclass(frozen=True)
 class Report:
     """What a chunk reports besides its end state (a pytree; batched under ``vmap``).
@@ -155,8 +140,6 @@ class Report:
     rebuilds: jax.Array
     max_move: jax.Array
 
-
-_dataclass_pytree(Report)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -53,7 +53,9 @@ def _fakes():
     # a `dpdjax.simulate.State`: the integrator state and the neighbor list
     state = types.SimpleNamespace(
         step=STEP, seed=5, md=types.SimpleNamespace(step=STEP, seed=5, **arrays),
-        pairs=types.SimpleNamespace(reference_position=rng.random((N, 3))),
+        # not a cell list (no update_fn of dpdjax.dpd.cell_list): no saved list capacity
+        pairs=types.SimpleNamespace(reference_position=rng.random((N, 3)),
+                                    neighbors=types.SimpleNamespace(update_fn=None)),
         positions=arrays["positions"], velocities=arrays["velocities"])
     return job, state
 

@@ -62,13 +62,17 @@ def test_restart_is_bit_identical(coupled, tmp_path):
     The pressure ramp changes a_ww at every step, so the restart must also replay the
     protocol from the step alone; the neighbor list is rebuilt in the resumed steps (the
     light gas, m = 1.3e-3, moves ~5e-3 r_c a step), so the restored list and
-    displacement are used. Exactness needs no longer run.
+    displacement are used. Exactness needs no longer run. The restored list has the
+    saved list's buffer sizes (the same compiled chunk, not one sized anew).
     """
+    from dpdjax.dpd.neighbors import capacity_of
+
     job, state0 = coupled
     straight = job.advance(state0, 40)
     first = job.advance(state0, 20)
     path = io.write_checkpoint(tmp_path / "c.ckpt.h5", job, first.state)
     state = job.restore(io.read_checkpoint(path))
+    assert capacity_of(state.pairs) == capacity_of(first.state.pairs)
     rebuilds = job.driver.stats.rebuilds
     resumed = job.advance(state, 20)
     assert job.driver.stats.rebuilds > rebuilds

@@ -212,7 +212,7 @@ def test_bounds_against_dense_eigenvalues_and_a_two_bead_friction(nve, drivers):
 
 @pytest.mark.slow
 def test_a_step_above_the_bound_is_refused_in_one_line(tmp_path, capsys):
-    """`dpdjax run` at 20x the Table S2 step (level-3 shell: omega_max 6.7e3 / tau, so
+    """`dpdjax run` at 20x the Table S2 step (level-2 shell: omega_max 6.6e3 / tau, so
     omega dt = 13) stops before the first step with exit 2 and one line that names the
     bound and a number of substeps that meets it; with those substeps it starts."""
     from dpdjax.cli import main

@@ -202,21 +202,9 @@ def scatter_pair_forces(pair_forces: jax.Array, i: jax.Array, j: jax.Array, n: i
     return forces.at[i].add(pair_forces, mode="drop").at[j].add(-pair_forces, mode="drop")
 
 
-def dpd_forces(
-    positions: jax.Array,
-    velocities: jax.Array,
-    species: jax.Array | None,
-    pairs: jax.Array,
-    params: DPDParameters,
-    box: jax.Array,
-    seed: jax.Array,
-    step: jax.Array,
-    dt: jax.Array,
-    noise: str = "gaussian",
-    substep=0,
-    first_from: int = 0,
-    noise_pairs: jax.Array | None = None,
-) -> jax.Array:
+def dpd_forces(positions, velocities, species, pairs, params: DPDParameters, box, seed,
+               step, dt, noise: str = "gaussian", substep=0, first_from: int = 0,
+               noise_pairs: jax.Array | None = None) -> jax.Array:
     """``[N, 3]`` total DPD force on every bead; arguments as in `pair_terms`, and
     ``substep`` (keys the noise of an inner step, `dpdjax.dpd.noise.pair_noise`),
     ``first_from`` (static: pairs with ``i < first_from`` are skipped, the slow force of

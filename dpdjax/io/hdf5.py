@@ -36,6 +36,9 @@ import re
 import h5py
 import numpy as np
 
+from dpdjax.dpd.cell_list import is_cell_list
+from dpdjax.dpd.neighbors import capacity_of
+
 __all__ = ["OutputError", "TrajectoryWriter", "read_trajectory", "write_checkpoint", "read_checkpoint",
            "check_writable", "summarize", "FORMAT"]
 
@@ -392,6 +395,10 @@ def write_checkpoint(path, run, state) -> pathlib.Path:
         for k, v in arrays.items():
             _checked_dataset(f, k, v)
         _checked_dataset(f, "reference_position", np.asarray(state.pairs.reference_position))
+        if is_cell_list(state.pairs.neighbors):
+            # the restart rebuilds the list in buffers of this size: the program the run
+            # compiled, not a new one sized by the saved positions
+            f.attrs["list_capacity"] = np.asarray(capacity_of(state.pairs), np.int64)
         if getattr(state, "open", None) is not None:        # an open system (dpdjax.obmd)
             o = state.open
             _checked_dataset(f, "open/momentum", np.asarray(o.momentum))
@@ -450,6 +457,12 @@ def _checkpoint_contents(f, path, what, allowed) -> dict:
             raise OutputError(f"{what}: {path}: attribute '{k}' is {value!r}, expected an "
                               f"integer; allowed: {allowed}")
         out[k] = int(value)
+    capacity = np.asarray(f.attrs.get("list_capacity", np.zeros(0, np.int64)))
+    if capacity.ndim != 1 or capacity.size not in (0, 2, 4) or capacity.dtype.kind not in "iu":
+        raise OutputError(f"{what}: {path}: attribute 'list_capacity' is {capacity!r}, "
+                          f"expected 2 or 4 integers; allowed: {allowed}")
+    # written since restarts reuse the run's list size; older checkpoints: None
+    out["list_capacity"] = tuple(int(c) for c in capacity) or None
     for k in _CHECKPOINT_TEXT:
         value = _attr(f, k, path, what, allowed)
         if not isinstance(value, str):

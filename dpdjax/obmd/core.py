@@ -61,7 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dpdjax import geometry
-from dpdjax._pytree import dataclass_pytree
+from dpdjax._pytree import Replace, dataclass_pytree
 from dpdjax.dpd import neighbors as _neighbors
 
 if TYPE_CHECKING:
@@ -138,8 +138,9 @@ class OpenBoundary:
         return self.length + 0.5 * self.gap
 
 
+@dataclass_pytree
 @dataclasses.dataclass(frozen=True)
-class BoundaryParams:
+class BoundaryParams(Replace):
     """The boundary's numbers (a pytree: a new value reuses the compiled chunk).
 
     Attributes:
@@ -163,15 +164,10 @@ class BoundaryParams:
     usher_energy: jax.Array
     usher_step: jax.Array
 
-    def replace(self, **changes) -> "BoundaryParams":
-        return dataclasses.replace(self, **changes)
 
-
-dataclass_pytree(BoundaryParams)
-
-
+@dataclass_pytree
 @dataclasses.dataclass(frozen=True)
-class OpenState:
+class OpenState(Replace):
     """The boundary's part of the state (a pytree). Index 0 is the left buffer, 1 the
     right; the counters are cumulative since the start of the run.
 
@@ -193,12 +189,6 @@ class OpenState:
     slot_overflow: jax.Array
     candidate_overflow: jax.Array
     escaped: jax.Array
-
-    def replace(self, **changes) -> "OpenState":
-        return dataclasses.replace(self, **changes)
-
-
-dataclass_pytree(OpenState)
 
 
 def init_state(dtype=jnp.float64) -> OpenState:
