@@ -5,7 +5,8 @@ x64 is enabled for the whole suite. Tests of the float32 path pass float32 array
 explicitly (the library never casts dtypes itself).
 
 XLA compilation cache for this test session only (a fresh temporary folder, removed at
-the end; subprocesses such as the CLI tests inherit it through the environment): many
+the end; subprocesses such as the CLI tests and pytest-xdist's workers inherit it
+through the environment, so the workers of one run share it): many
 tests compile the same programs (the CLI tests run ``dpdjax run`` several times on one
 config, and several modules build the same configs), and XLA's compile is a large part
 of their time. Measured on 2 quiet cores: the two CLI/impulse restart tests of
@@ -23,7 +24,12 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-_XLA_CACHE = tempfile.mkdtemp(prefix="dpdjax-tests-xla-")
+# pytest-xdist's workers inherit the folder of the process that started them (one cache
+# for the whole run); that process removes it at the end
+_OWNER = "DPDJAX_TESTS_XLA_CACHE" not in os.environ
+if _OWNER:
+    os.environ["DPDJAX_TESTS_XLA_CACHE"] = tempfile.mkdtemp(prefix="dpdjax-tests-xla-")
+_XLA_CACHE = os.environ["DPDJAX_TESTS_XLA_CACHE"]
 jax.config.update("jax_compilation_cache_dir", _XLA_CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
@@ -33,4 +39,5 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 
 
 def pytest_sessionfinish(session, exitstatus):
-    shutil.rmtree(_XLA_CACHE, ignore_errors=True)
+    if _OWNER:
+        shutil.rmtree(_XLA_CACHE, ignore_errors=True)

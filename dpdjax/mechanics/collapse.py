@@ -242,9 +242,11 @@ def _stable_point(problem, params, pressure, state, slope: bool = False) -> Crit
 
 
 def _answer(problem, params, point: CriticalPoint, pressure, history) -> CriticalPoint:
-    """``point`` (the last stable state) reporting ``pressure`` as dp_c, with its slope."""
-    point.d_eigenvalue_d_pressure = critical_sensitivities(     # at the state's dp
-        problem, params, point)["d_eigenvalue_d_pressure"]
+    """``point`` (the last stable state) reporting ``pressure`` as dp_c, with its slope
+    (at the state's dp; already there when the approach's first point is the answer)."""
+    if np.isnan(point.d_eigenvalue_d_pressure):
+        point.d_eigenvalue_d_pressure = critical_sensitivities(
+            problem, params, point)["d_eigenvalue_d_pressure"]
     point.pressure, point.newton = pressure, history
     return point
 
