@@ -26,7 +26,7 @@ import numpy as np
 
 from dpdjax.geometry import enclosed_volume, surface_area
 
-__all__ = ["running_mean", "read_run", "s71_response", "plot_observables"]
+__all__ = ["running_mean", "read_run", "s71_response", "plot_observables", "save_figure"]
 
 RUNNING_MEAN_TIME = 0.05
 """Width (tau) of the centred running mean drawn over the volume and dp: longer than
@@ -38,6 +38,17 @@ SETTLE_FRACTION = 0.5
 """Share of the samples at the final a_ww left out before the loaded average: the
 shell and the gas follow a pressure change within ~0.05 tau, the fluid's temperature
 (heated by the ramp) settles over ~0.3 tau."""
+
+
+def save_figure(fig, path, dpi: int = 120):
+    """Lay out ``fig``, write it to ``path`` (its suffix gives the format) and close it
+    (a script that makes many figures keeps no memory of them). Returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
 
 
 def running_mean(x, width: int) -> np.ndarray:
@@ -220,7 +231,5 @@ def plot_observables(h5_path, png_path):
     ax.set_ylabel(r"pressure ($k_BT/r_c^3$)")
     ax.set_xlabel(r"time ($\tau$)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, png_path)
     return pathlib.Path(png_path)

@@ -85,6 +85,7 @@ import numpy as np  # noqa: E402
 from dpdjax import simulate  # noqa: E402
 from dpdjax.config import parse_config  # noqa: E402
 from dpdjax.driver import Driver  # noqa: E402
+from dpdjax.plotting import save_figure  # noqa: E402
 from dpdjax.runner import build  # noqa: E402
 from dpdjax.system import build_system  # noqa: E402
 
@@ -497,9 +498,7 @@ def plot(report, path):
     axes[2, 0].legend(fontsize=7)
     fig.suptitle("Gradient of the time-averaged shell volume vs run length "
                  f"({report['seeds']} seeds, dt = {report['variants'][0]['dt']:g})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def print_table(report):

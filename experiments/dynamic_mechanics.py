@@ -82,6 +82,7 @@ import numpy as np  # noqa: E402
 from dpdjax import dynamic  # noqa: E402
 from dpdjax.config import load_config  # noqa: E402
 from dpdjax.io.jsonable import jsonable  # noqa: E402
+from dpdjax.plotting import save_figure  # noqa: E402
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
 CASES = {"emb": "dynamic_emb.toml", "emb_soft": "dynamic_emb_soft.toml",
@@ -183,9 +184,7 @@ def _plot(path: pathlib.Path, res: dict) -> None:
     else:
         a.axis("off")
         b.axis("off")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def run(parts=("emb", "emb_soft", "gv"), quick: bool = False, out_dir=None,

@@ -25,6 +25,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from dpdjax import eigenmodes as em  # noqa: E402
+from dpdjax.plotting import save_figure  # noqa: E402
 
 
 def run(quick: bool = False, out_dir="out/eigenmodes", plot: bool = True) -> dict:
@@ -62,18 +63,14 @@ def _plot(out, mesh_e, modes_e, mesh_g, modes_g, kinds):
                          fontsize=8)
             ax.set_box_aspect(np.ptp(x, axis=0))
             ax.set_axis_off()
-    fig.tight_layout()
-    fig.savefig(out / "mode_shapes.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "mode_shapes.png", dpi=110)
     fig, ax = plt.subplots(figsize=(6, 3.8))
     for modes, name, mk in ((modes_e, "EMB", "o"), (modes_g, "GV", "s")):
         ax.semilogy(np.arange(6, len(modes.omega2)), modes.frequency_si[6:], mk, label=name)
     ax.set(xlabel="mode index", ylabel="frequency (scaled shell) [Hz]",
            title="lowest elastic modes")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "frequencies.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "frequencies.png", dpi=120)
 
 
 def main(argv=None):

@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 from dpdjax.io.jsonable import jsonable  # noqa: E402
 from dpdjax.mechanics import emb  # noqa: E402
 from dpdjax.mechanics.shells import classical_buckling_pressure, emb_params  # noqa: E402
+from dpdjax.plotting import save_figure  # noqa: E402
 
 
 def run(quick: bool = False, out_dir="out/emb", plot: bool = True, parts=("stretch",
@@ -90,9 +91,7 @@ def _plot(out, res):
         ax[1].set(xlabel=r"$\Delta p$ [$k_BT_0/r_c^3$]", ylabel=r"$\Delta V/V$",
                   title="EMB compression (dashed: S71, membrane S72)")
         ax[1].legend()
-    fig.tight_layout()
-    fig.savefig(out / "emb_stretch_compress.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "emb_stretch_compress.png", dpi=120)
 
     if "buckling" in res:
         b = res["buckling"]
@@ -130,9 +129,7 @@ def _plot(out, res):
                            label=f"S73, C = {b['fit']['C']:.3f} ± {b['fit']['C_stderr']:.3f}")
         ax[1].set(xlabel=r"$R$ [$r_c$]", ylabel=r"$\Delta p_c$ [$k_BT_0/r_c^3$]", title="(b)")
         ax[1].legend()
-        fig.tight_layout()
-        fig.savefig(out / "fig_s6_buckling.png", dpi=120)
-        plt.close(fig)
+        save_figure(fig, out / "fig_s6_buckling.png", dpi=120)
 
 
 def main(argv=None):

@@ -32,6 +32,7 @@ from dpdjax.mechanics import gv  # noqa: E402
 from dpdjax.mechanics.measure import gv_strain_groups  # noqa: E402
 from dpdjax.mechanics.problem import make_problem  # noqa: E402
 from dpdjax.mechanics.shells import gv_geometry, gv_params, orthotropic_constants  # noqa: E402
+from dpdjax.plotting import save_figure  # noqa: E402
 
 
 def run(quick: bool = False, out_dir="out/gv", plot: bool = True,
@@ -113,9 +114,7 @@ def _plot(out, res, mesh, fields, params):
                 title=f"(b) side view, {key.replace('torsion_', 'γ = ')}")
     if "compression" in res:
         pass
-    fig.tight_layout()
-    fig.savefig(out / "fig_s7_gv.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "fig_s7_gv.png", dpi=120)
     if "compression" in res:
         fig, ax = plt.subplots(figsize=(5, 3.8))
         rows = res["compression"]["rows"]
@@ -127,9 +126,7 @@ def _plot(out, res, mesh, fields, params):
         ax.set(xlabel=r"$\Delta p$ [$k_BT_0/r_c^3$]", ylabel=r"$\Delta V/V_0$",
                title="GV compression")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "gv_compression.png", dpi=120)
-        plt.close(fig)
+        save_figure(fig, out / "gv_compression.png", dpi=120)
 
 
 def main(argv=None):

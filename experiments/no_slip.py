@@ -87,6 +87,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from dpdjax import couette, viscosity  # noqa: E402
+from dpdjax.plotting import save_figure  # noqa: E402
 
 OUT = Path("out/no_slip")
 FULL_GAMMAS = (0.0, 4.5, 20.0, 50.0, 200.0)
@@ -128,9 +129,7 @@ def plot(report, path):
     axes[1].set(xlabel="z - z_A (r_c)", ylabel="water number density",
                 title="density (walls at the vertical lines)")
     axes[1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def main(argv=None):

@@ -35,6 +35,7 @@ import pathlib
 import h5py
 import numpy as np
 
+from dpdjax.plotting import save_figure
 from obmd_water import ROOT, read, roi_bins, run_text
 
 OUT = ROOT / "out" / "obmd_gv_shear"
@@ -144,9 +145,7 @@ def plot(result: dict, path):
     axes[2].set_xlabel(r"time ($\tau$)")
     axes[2].set_ylabel("relative change")
     axes[2].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def main(argv=None):

@@ -32,6 +32,7 @@ import re
 
 import numpy as np
 
+from dpdjax.plotting import save_figure
 from obmd_water import CONFIG, ROOT, block_mean, read, reference_viscosity, roi_bins, run_text
 
 OUT = ROOT / "out" / "obmd_ultrasound"
@@ -203,9 +204,7 @@ def plot(results: list, c_T: dict, eta: list, path):
     ax.set_xlabel(r"$f$ ($\tau^{-1}$)")
     ax.set_ylabel(r"$\eta_L$")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def main(argv=None):

@@ -32,6 +32,8 @@ import sys
 import h5py
 import numpy as np
 
+from dpdjax.plotting import save_figure
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "obmd_water.toml"
 OUT = ROOT / "out" / "obmd_water"
@@ -280,9 +282,7 @@ def plot(rest: dict, shear: dict, rest_data: dict, shear_data: dict, path):
     ax.set_ylabel(r"$dv_y/dx$ ($\tau^{-1}$)")
     ax.legend(fontsize=7)
     axes[2, 0].axis("off")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def main(argv=None):

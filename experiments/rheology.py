@@ -37,6 +37,7 @@ import numpy as np
 
 from dpdjax import rheology as rh
 from dpdjax import viscosity
+from dpdjax.plotting import save_figure
 
 GAMMAS = [round(10 ** (i / 3), 2) for i in range(7)]          # 1 ... 100
 GRID = {1.0: {a: GAMMAS + ([215.44, 464.16, 1000.0] if a == 25.0 else []) for a in
@@ -163,9 +164,7 @@ def plot(points, path: Path) -> None:
         row[2].set_ylabel(r"$Sc = \eta / (\rho D)$")
         row[0].legend(fontsize=8)
     fig.suptitle(r"DPD water, $\rho = 3$, $k_BT = 1$ (Fig. S8)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def markdown_table(points) -> str:

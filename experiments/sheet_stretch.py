@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 from dpdjax.io.jsonable import jsonable  # noqa: E402
 from dpdjax.mechanics.sheet import (POISSON_LT, POISSON_TL, SHEAR, YOUNG_L,  # noqa: E402
                                     YOUNG_T, moduli)
+from dpdjax.plotting import save_figure  # noqa: E402
 
 
 def run(quick: bool = False, out_dir: str | pathlib.Path | None = "out/sheet",
@@ -76,9 +77,7 @@ def _plot(out, results, mesh, fields, strains):
     ax[2].set(xlabel=r"shear strain $\gamma$", ylabel=r"$\sigma_{xy}$ [$k_BT_0/r_c^2$]",
               title="(c) shear")
     ax[2].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "fig_s3_stress_strain.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "fig_s3_stress_strain.png", dpi=120)
 
     X = mesh.vertices
     for prefix, label, fname in (("x", r"$\sigma_{xx}$", "fig_s4_ux_stretch.png"),
@@ -94,9 +93,7 @@ def _plot(out, results, mesh, fields, strains):
             tag = (f"{label} = {YOUNG_L * value:.3g}" if prefix == "x"
                    else f"{label} = {value:g}")
             a.set(aspect="equal", xlabel=r"$x$ [$r_c$]", ylabel=r"$y$ [$r_c$]", title=tag)
-        fig.tight_layout()
-        fig.savefig(out / fname, dpi=120)
-        plt.close(fig)
+        save_figure(fig, out / fname, dpi=120)
 
 
 def main(argv=None):

@@ -15,6 +15,8 @@ from dpdjax.dpd import random_fluid, water_parameters
 from dpdjax.driver import ChunkBlowUp, Driver
 from dpdjax.simulate import Params, Simulator
 
+from test_io import CONFIG as SMALL_EMB
+
 # equilibrate_steps = 0: the lattice start (the 400-step fluid relaxation before the run,
 # which these tests do not check, was most of their time: its own compilations)
 WATER = """
@@ -35,40 +37,14 @@ leak_every = 50
 path = "{out}"
 """
 
-# The coupled system of configs/small_emb.toml (level-2 shell of radius 2 r_c, gas,
-# water, 934 beads) with the chunking, sampling and ramp of tests/test_io.py's CONFIG:
-# the same compiled programs (init, chunk, the one-step replay that names the beads)
-# serve both files. The ramp plays no part in the blow-up.
-EMB = """
-[system]
-shell = "emb"
-box = [7.0, 7.0, 7.0]
-seed = 1
-[shell]
-radius = 2.0
-level = 2
-[run]
-steps = 80
-dt = {dt}
-stability_check = {check}
-equilibrate_steps = 0
-chunk_steps = 10
-sample_every = 10
-frame_every = 20
-checkpoint_every = 20
-leak_every = 20
-[fluid]
-gas_calibration_steps = 0
-[[load]]
-type = "pressure"
-schedule = "ramp"
-a_start = 25.0
-a_end = 35.0
-t_start = 0.0
-t_end = 0.008
-[output]
-path = "{out}"
-"""
+# The coupled system of tests/test_io.py's CONFIG (configs/small_emb.toml's level-2 shell
+# of radius 2 r_c, gas, water, 934 beads; its chunking, sampling and ramp): the same
+# compiled programs (init, chunk, the one-step replay that names the beads) serve both
+# files. The ramp plays no part in the blow-up.
+def _small_emb(dt: float, out) -> str:
+    assert "\ndt = 1e-4\n" in SMALL_EMB
+    return (SMALL_EMB.replace("\ndt = 1e-4\n", f"\ndt = {dt}\nstability_check = false\n")
+            + f'[output]\npath = "{out}"\n')
 
 
 def _error_lines(err: str):
@@ -102,7 +78,7 @@ def test_shell_blowup_at_large_dt_is_reported_not_reallocated(tmp_path, capsys, 
     # 120 s bounds build + compile + the replay that names the beads on this machine
     out = tmp_path / "e.h5"
     config = tmp_path / "e.toml"
-    config.write_text(EMB.format(dt=dt, out=out, check="false"))
+    config.write_text(_small_emb(dt, out))
     t0 = time.perf_counter()
     assert main(["run", str(config), "--quiet"]) == 3
     assert time.perf_counter() - t0 < 120
