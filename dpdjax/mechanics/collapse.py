@@ -280,21 +280,14 @@ def critical_sensitivities(problem: Problem, params: MembraneParams,
     free = jnp.asarray(point.state.free)
     v = jnp.asarray(point.mode)
 
-    def curvature(f, th, ld):
-        """f = v . H v (the Rayleigh quotient of the unit mode)."""
-        grad = jax.grad(problem.potential)
-        return jnp.dot(v, jax.jvp(lambda y: grad(y, th, ld), (f,), (v,))[1])
-
-    df_dx, df_dth, df_dload = jax.grad(curvature, argnums=(0, 1, 2))(free, params, load)
+    # f = v . H v, the Rayleigh quotient of the unit mode, and its gradients (jit)
+    df_dx, df_dth, df_dload = problem.curvature_gradients(free, params, load, v)
     hess = problem.hessian(np.asarray(free), params, load)
     vn = np.asarray(v)
     rhs = np.asarray(df_dx)
     w = scipy.sparse.linalg.spsolve(hess.tocsc(), rhs)
 
-    def adjoint(th, ld):
-        return jnp.dot(jnp.asarray(w), jax.grad(problem.potential)(free, th, ld))
-
-    dg_dth, dg_dload = jax.grad(adjoint, argnums=(0, 1))(params, load)
+    dg_dth, dg_dload = problem.adjoint_gradients(free, params, load, jnp.asarray(w))
     dlam_dp = float(df_dload.pressure - dg_dload.pressure)
     dlam_dth = jax.tree.map(lambda a, b: float(a - b), df_dth, dg_dth)
     dp_dth = jax.tree.map(lambda d: -d / dlam_dp, dlam_dth)

@@ -232,6 +232,17 @@ class Problem:
                               np.ascontiguousarray(grads[keep][:, free_index].T),
                               weight[keep])
 
+    def curvature_gradients(self, free, params, load, v):
+        """Gradients of ``f = v . H v`` (the curvature of ``Pi`` along the mode ``v`` at
+        ``free``) with respect to ``(free, params, load)`` (jit; a third derivative of
+        ``Pi``: `dpdjax.mechanics.collapse.critical_sensitivities`)."""
+        return self._compiled("curvature_gradients")(free, params, load, v)
+
+    def adjoint_gradients(self, free, params, load, w):
+        """Gradients of ``w . dPi/dfree`` with respect to ``(params, load)`` at ``free``
+        (jit; the adjoint term of `dpdjax.mechanics.collapse.critical_sensitivities`)."""
+        return self._compiled("adjoint_gradients")(free, params, load, w)
+
     def lowest_eigenpairs(self, free, params, load, k: int = 1):
         """The ``k`` lowest eigenpairs of the Hessian of ``Pi`` on the free DOFs
         (:func:`~dpdjax.mechanics.linalg.lowest_eigenpairs`): the state is stable while
@@ -280,8 +291,20 @@ def _compile(problem: Problem) -> dict:
         return jax.value_and_grad(enclosed_volume)(problem.positions(free, load),
                                                    problem.ref.triangles)
 
+    def curvature_gradients(free, params, load, v):
+        def curvature(f, th, ld):
+            return jnp.dot(v, hvp(f, th, ld, v))
+        return jax.grad(curvature, argnums=(0, 1, 2))(free, params, load)
+
+    def adjoint_gradients(free, params, load, w):
+        def adjoint(th, ld):
+            return jnp.dot(w, jax.grad(problem.potential)(free, th, ld))
+        return jax.grad(adjoint, argnums=(0, 1))(params, load)
+
     return {"evaluate": jax.jit(evaluate), "hvp": jax.jit(hvp), "volume": jax.jit(volume),
-            "full_hvp_batch": jax.jit(full_hvp_batch), "global_parts": jax.jit(global_parts)}
+            "full_hvp_batch": jax.jit(full_hvp_batch), "global_parts": jax.jit(global_parts),
+            "curvature_gradients": jax.jit(curvature_gradients),
+            "adjoint_gradients": jax.jit(adjoint_gradients)}
 
 
 def effective_pressure(load: Load, volume):
