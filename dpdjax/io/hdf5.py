@@ -17,9 +17,10 @@ Trajectory file layout (all lengths in r_c, times in tau)::
     /leaks/step, /leaks/gas_outside, /leaks/water_inside, /leaks/water_candidates  [L]
 
 A checkpoint is a separate small HDF5 file with the `MDState` fields, the neighbor
-list's ``reference_position`` and extra capacity, the step, the seed, the gas count and
-the config:
-everything `dpdjax.runner.Job.restore` needs for a bit-identical continuation.
+list's ``reference_position``, extra capacity and buffer sizes (``list_capacity``: the
+restart rebuilds the list in the same buffers, so it runs the chunk already compiled),
+the step, the seed, the gas count and the config: everything
+`dpdjax.runner.Job.restore` needs for a bit-identical continuation.
 It is written to a temporary name and renamed over the old one, so a crash or a
 blow-up while writing never loses the last good checkpoint.
 """
