@@ -298,8 +298,9 @@ class Job:
                              "boundary.type; allowed: the checkpoint's boundary")
         if self.sim.boundary is not None:
             open_state = self._restore_open(c)
-        pairs = self.driver.allocate(jnp.asarray(c["reference_position"]),
-                                     capacity=c.get("list_capacity"))
+        # the saved buffer sizes (the compiled chunk) where this run's builder takes them
+        capacity = c.get("list_capacity") if self.sim.settings.builder == "cells" else None
+        pairs = self.driver.allocate(jnp.asarray(c["reference_position"]), capacity=capacity)
         self._set_leak_capacity(np.asarray(c["positions"]))
         state = State(md, pairs, open_state)
         self.check_step(state)
