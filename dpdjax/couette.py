@@ -34,8 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dpdjax._pytree import Replace
 from dpdjax import mesh as meshlib
+from dpdjax._pytree import Replace
 from dpdjax.dpd import make_parameters
 from dpdjax.dpd.defaults import DEFAULT_CONSERVATIVE, DEFAULT_DISSIPATIVE, DEFAULT_KERNEL_POWER
 from dpdjax.driver import Driver

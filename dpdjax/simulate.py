@@ -119,7 +119,6 @@ class State:
     seed = property(lambda self: self.md.seed, doc="``[]`` noise seed.")
 
 
-
 @dataclass_pytree
 @dataclasses.dataclass(frozen=True)
 class Report:
@@ -139,7 +138,6 @@ class Report:
     overflow: jax.Array
     rebuilds: jax.Array
     max_move: jax.Array
-
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
