@@ -350,6 +350,12 @@ class Job:
                 "capacity": self.leak_capacity,
                 "leaked": np.flatnonzero(np.asarray(out["leaked"]))}
 
+    def _wall_pressures(self, wall: np.ndarray) -> dict:
+        """``pressure_outside`` (water on the shell) and ``pressure_inside`` (gas) of
+        the sampled ``wall_pressure [n, species]``."""
+        return {"pressure_outside": wall[:, self.water_id],
+                "pressure_inside": -wall[:, self.system.species_id("gas")]}
+
     def observables(self, samples: dict, step0: int, wall: float) -> dict:
         """Host time series from a chunk's raw samples (pressures, temperatures, ...);
         an open system's are `dpdjax.obmd.observables`."""
@@ -359,6 +365,10 @@ class Job:
             out = {"step": steps, "time": steps * self.dt, "wall_time": np.full(n, wall)}
             out.update(obmd.observables(self.sim.boundary, samples,
                                         area=float(self.box[1] * self.box[2])))
+            if self.nv:                 # the shell's series (`sampling.shell_sample`)
+                shell = {k: np.asarray(v, float) for k, v in samples.items()
+                         if k not in obmd.SAMPLE_KEYS}
+                out.update(self._wall_pressures(shell.pop("wall_pressure")), **shell)
             return out
         s = {k: np.asarray(v, float) for k, v in samples.items()}
         n = len(s["max_step_displacement"])
@@ -379,9 +389,7 @@ class Job:
         out["pressure_water"] = total[:, 1] / (3.0 * (box_volume - volume))
         if self.nv:
             out["pressure_gas"] = total[:, 0] / (3.0 * volume)
-            wall = s.pop("wall_pressure")
-            out["pressure_outside"] = wall[:, self.water_id]
-            out["pressure_inside"] = -wall[:, self.system.species_id("gas")]
+            out.update(self._wall_pressures(s.pop("wall_pressure")))
         else:
             out["pressure_outside"] = out["pressure_water"]
         w = self.system.params.index("water")

@@ -20,7 +20,7 @@ from dpdjax.dpd import forces as _forces
 if TYPE_CHECKING:
     from dpdjax.simulate import Params, Simulator, State
 
-__all__ = ["fluid_sample", "coupled_sample"]
+__all__ = ["fluid_sample", "coupled_sample", "shell_sample"]
 
 
 def fluid_sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]:
@@ -72,22 +72,31 @@ def coupled_sample(sim: Simulator, params: Params, state: State) -> dict[str, ja
     step_move = dt * v + (0.5 * dt * dt) * md.forces / masses[:, None]
     out["max_step_displacement"] = jnp.max(jnp.linalg.norm(step_move, axis=-1))
     if sim.shell is not None:
-        vertices = sim.shell_vertices(x)
-        ref = params.reference
-        out["volume"] = geometry.enclosed_volume(vertices, ref.triangles)
-        out["wall_pressure"] = so.wall_pressures(terms, sim.species, vertices,
-                                                 ref.triangles, sim.n_species)
-        out["area"] = geometry.surface_area(vertices, ref.triangles)
-        if ref.axis_vertices is not None:
-            bottom, top = ref.axis_vertices
-            axis = vertices[top] - vertices[bottom]
-        else:
-            axis = jnp.asarray(sim.shell.axis, dtype)
-        out["diameter_along"], out["diameter_across"] = so.diameters(vertices, axis)
-        energies = mb.energy_terms(vertices, ref, params.membrane, sim.shell.model)
-        out["energy_elastic"] = (energies.get("lim", jnp.zeros((), dtype))
-                                 + energies.get("orthotropic", jnp.zeros((), dtype)))
-        out["energy_bending"] = energies.get("kantor", jnp.zeros((), dtype))
-        for load in params.loads:
-            out.update(load.observe(vertices))
+        out.update(shell_sample(sim, params, x, terms))
+    return out
+
+
+def shell_sample(sim: Simulator, params: Params, x: jax.Array, terms) -> dict[str, jax.Array]:
+    """The shell's raw observables at positions ``x``: ``volume``, ``area``,
+    ``wall_pressure [species]`` (`dpdjax.shell_observables.wall_pressures` of the pair
+    ``terms``), ``diameter_along``, ``diameter_across``, ``energy_elastic``,
+    ``energy_bending`` and the loads' observables (a periodic or an open run)."""
+    vertices = sim.shell_vertices(x)
+    ref = params.reference
+    out = {"volume": geometry.enclosed_volume(vertices, ref.triangles),
+           "wall_pressure": so.wall_pressures(terms, sim.species, vertices, ref.triangles,
+                                              sim.n_species),
+           "area": geometry.surface_area(vertices, ref.triangles)}
+    if ref.axis_vertices is not None:
+        bottom, top = ref.axis_vertices
+        axis = vertices[top] - vertices[bottom]
+    else:
+        axis = jnp.asarray(sim.shell.axis, x.dtype)
+    out["diameter_along"], out["diameter_across"] = so.diameters(vertices, axis)
+    energies = mb.energy_terms(vertices, ref, params.membrane, sim.shell.model)
+    zero = jnp.zeros((), x.dtype)
+    out["energy_elastic"] = energies.get("lim", zero) + energies.get("orthotropic", zero)
+    out["energy_bending"] = energies.get("kantor", zero)
+    for load in params.loads:
+        out.update(load.observe(vertices))
     return out

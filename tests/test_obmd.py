@@ -422,3 +422,33 @@ def test_open_impulse_steps_return_the_momentum_of_deleted_beads(open_shell):
     h0 = half_step_momentum(sim, start, dt, params.dpd)
     h1 = half_step_momentum(sim, end, dt, params.dpd)
     np.testing.assert_allclose(h1 - h0, [drive, 0.0, 0.0], atol=1e-9)
+
+
+def test_open_run_with_a_shell_samples_its_volume_and_wall_pressures(open_shell):
+    """An open run with a shell records the shell's series as a periodic run does
+    (`sampling.shell_sample`): `obmd.sample` gives the enclosed volume and area of the
+    shell's vertices (to round-off) and the wall pressures per species, and
+    `Job.observables` turns them into ``volume`` and ``pressure_outside`` (water's) /
+    ``pressure_inside`` (minus gas's), keeping none of the raw keys. (One instant's wall
+    pressure is dominated by the pairs' random forces, which only a time average
+    removes: this shell read -27 and +61 at the starts of two runs, so its value is not
+    checked here; `experiments/obmd_emb_wave.py` averages it.)"""
+    from dpdjax import geometry
+    from dpdjax.driver import Driver
+    from dpdjax.runner import Job
+
+    system, base, params, x, v = open_shell
+    state = Driver(base, 10).init(params, x, v, seed=1)
+    raw = jax.jit(lambda s: base.sample_fn(params, s))(state)
+    vertices = base.shell_vertices(state.md.positions)
+    np.testing.assert_allclose(float(raw["volume"]), float(geometry.enclosed_volume(
+        vertices, params.reference.triangles)), rtol=1e-12)
+    np.testing.assert_allclose(float(raw["area"]), float(geometry.surface_area(
+        vertices, params.reference.triangles)), rtol=1e-12)
+    samples = jax.tree.map(lambda a: np.asarray(a)[None], raw)
+    out = Job(system).observables(samples, 0, 0.0)
+    assert out["volume"].shape == (1,) and out["volume"][0] == float(raw["volume"])
+    wall = np.asarray(raw["wall_pressure"])
+    assert out["pressure_outside"][0] == wall[system.species_id("water")]
+    assert out["pressure_inside"][0] == -wall[system.species_id("gas")]
+    assert "wall_pressure" not in out and "bin_count" not in out

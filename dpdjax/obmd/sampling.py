@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dpdjax import sampling as _sampling
 from dpdjax.dpd import forces as _forces
 
 from .core import active, buffer_totals, open_slots
@@ -34,7 +35,12 @@ from .core import active, buffer_totals, open_slots
 if TYPE_CHECKING:
     from dpdjax.simulate import Params, Simulator, State
 
-__all__ = ["sample", "observables"]
+__all__ = ["sample", "observables", "SAMPLE_KEYS"]
+
+# what `sample` records of the open boundary itself (a shell's keys come on top)
+SAMPLE_KEYS = ("bin_count", "bin_mass", "bin_momentum", "bin_kinetic", "bin_transport",
+               "bin_transport_momentum", "bin_virial", "region_count", "buffer_load",
+               "inserted", "deleted", "failed", "clipped")
 
 def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]:
     """The open run's raw observables: per-x-bin sums over the active beads of the
@@ -48,7 +54,9 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
       u_b``, ``sum m u``: the kinetic momentum flux), ``bin_virial [bins, 4]`` (``sum
       r_a F_b`` of the pairs at ``v~``, half to each bead's bin), ``region_count [3]`` (left buffer, region of interest, right buffer,
       beads of the inserted species), ``buffer_load [2, 3]`` (the total loads of the
-      step), ``inserted``, ``deleted``, ``failed``, ``clipped`` (``[2]`` cumulative).
+      step), ``inserted``, ``deleted``, ``failed``, ``clipped`` (``[2]`` cumulative);
+      with a shell also `dpdjax.sampling.shell_sample`'s (volume, area, wall pressures:
+      the pair terms at ``v~``, as the virial's).
     """
     boundary = sim.boundary
     md = state.md
@@ -90,7 +98,7 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
                         jnp.sum(fluid & (x[:, 0] >= xb) & (x[:, 0] < L - xb)),
                         jnp.sum(fluid & (x[:, 0] >= L - xb))]).astype(jnp.int32)
     ostate = state.open
-    return {
+    out = {
         "bin_count": per_bin(fluid.astype(jnp.int32)),
         "bin_mass": per_bin(m),
         "bin_momentum": per_bin(m[:, None] * v),
@@ -105,6 +113,9 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
         "inserted": ostate.inserted, "deleted": ostate.deleted, "failed": ostate.failed,
         "clipped": ostate.clipped,
     }
+    if sim.shell is not None:                 # volume, area, wall pressures, ...
+        out.update(_sampling.shell_sample(sim, params, x, terms))
+    return out
 
 
 def observables(boundary, samples: dict, kT_dof: float = 3.0, area: float = 1.0) -> dict:
