@@ -48,7 +48,8 @@ def open_case(length, side, control_every, buffer=7.5, seed=0):
                              species=np.zeros(len(x), np.int32), boundary=boundary)
     f = jnp.float32
     bp = obmd.BoundaryParams(
-        p_xx=f(23.62), p_yx=f(0), wave_amplitude=f(0), wave_frequency=f(0), alpha=f(0.6),
+        p_xx=f(23.62), p_yx=f(0), wave_amplitude=f(0), wave_frequency=f(0), wave_phase=f(0),
+        alpha=f(0.6),
         tau=f(10 * DT), n0=f(RHO * buffer * side * side),
         usher_energy=f(obmd.usher_target_energy(0.6 * RHO, 25.0)), usher_step=f(1.0))
     params = simulate.Params(dpd=simulate.cast_params(dpd, jnp.float32), dt=f(DT),

@@ -68,7 +68,8 @@ def config(h5: pathlib.Path, args, f: float, dp: float, with_emb: bool,
                  f"frame_every = {args.steps // 5}\ncheckpoint_every = {args.steps}\n"
                  f"leak_every = {args.steps // 5}\n")
     lines.append(f'[boundary]\ntype = "obmd"\nbuffer = {args.buffer}\n'
-                 f"wave_amplitude = {dp}\nwave_frequency = {f}\n")
+                 f"wave_amplitude = {dp}\nwave_frequency = {f}\n"
+                 f"wave_phase = {args.phase}\n")
     lines.append(f'[output]\npath = "{h5}"\nplot = false\n')
     return "\n".join(lines)
 
@@ -108,9 +109,10 @@ def analyse(emb: dict, twin: dict, frames: dict, f: float, skip: float, eta: flo
     t = obs["time"][keep]
     phasor = np.exp(-1j * omega * t)
     x_hat = 2.0 / len(t) * phasor @ (volume / v0 - 1.0)
-    # its error: the same projection at frequencies between the drive's harmonics
-    off = [2.0 / len(t) * np.exp(-1j * w * t) @ (volume / v0 - 1.0)
-           for w in omega * (1.0 + (np.arange(1, 9) - 0.5) / periods / 2)]
+    # its error: the same projection at neighbouring frequencies orthogonal to the
+    # drive's over the window (whole periods: omega (periods + j) / periods, j != 0)
+    off = [2.0 / len(t) * np.exp(-1j * omega * (periods + j) / periods * t)
+           @ (volume / v0 - 1.0) for j in (-3, -2, 2, 3, 4, 5) if periods + j > 0]
     x_err = float(np.sqrt(np.mean(np.abs(off) ** 2) / 2))
     wall = {k: 2.0 / len(t) * phasor @ (obs[k][keep] - obs[k][keep].mean())
             for k in ("pressure_outside", "pressure_inside")}
@@ -228,6 +230,8 @@ def main(argv=None):
     p.add_argument("--sample-every", type=int, default=20)
     p.add_argument("--skip", type=float, default=10.0, help="tau left out")
     p.add_argument("--seed", type=int, default=5)
+    p.add_argument("--phase", type=float, default=np.pi / 2,
+                   help="wave_phase: pi/2 drives without a net impulse (no drift)")
     args = p.parse_args(argv)
     if args.quick:
         args.frequencies, args.steps, args.skip, args.dp = [1.0], 1000, 0.0, 1.0

@@ -42,7 +42,8 @@ def open_water(length=12.0, buffer=3.0, side=5.0, spare_slots=None, p_xx=23.62, 
                              sample=sample, sample_every=sample_every)
     f = lambda value: jnp.asarray(value, dtype)
     bp = obmd.BoundaryParams(p_xx=f(p_xx), p_yx=f(p_yx), wave_amplitude=f(wave[0]),
-                             wave_frequency=f(wave[1]), alpha=f(0.6), tau=f(10 * dt),
+                             wave_frequency=f(wave[1]), wave_phase=f(0.0), alpha=f(0.6),
+                             tau=f(10 * dt),
                              n0=f(RHO * buffer * side * side),
                              usher_energy=f(obmd.usher_target_energy(0.6 * RHO, 25.0)),
                              usher_step=f(1.0))
@@ -105,14 +106,14 @@ def test_buffer_loads_sum_to_the_imposed_forces():
     masses = jnp.asarray(rng.uniform(0.5, 2.0, 2000))
     f = lambda value: jnp.asarray(value, jnp.float64)
     bp = obmd.BoundaryParams(p_xx=f(7.0), p_yx=f(0.3), wave_amplitude=f(2.0),
-                             wave_frequency=f(0.05), alpha=f(0.6), tau=f(0.1), n0=f(1.0),
-                             usher_energy=f(1.0), usher_step=f(1.0))
+                             wave_frequency=f(0.05), wave_phase=f(0.4), alpha=f(0.6),
+                             tau=f(0.1), n0=f(1.0), usher_energy=f(1.0), usher_step=f(1.0))
     momentum = jnp.asarray([[0.1, -0.2, 0.3], [-0.4, 0.5, 0.6]])
     area, time, dt = 16.0, 3.0, 0.01
     forces = obmd.buffer_forces(boundary, bp, x, masses, momentum, area, f(time), f(dt))
     left = np.asarray(x[:, 0]) < 5.0
     right = np.asarray(x[:, 0]) >= 15.0
-    wave = 2.0 * np.sin(2 * np.pi * 0.05 * time)
+    wave = 2.0 * np.sin(2 * np.pi * 0.05 * time + 0.4)
     np.testing.assert_allclose(np.asarray(forces)[left].sum(0),
                                [area * (7.0 + wave), -area * 0.3, 0.0]
                                + np.asarray(momentum[0]) / dt, rtol=1e-12)

@@ -39,8 +39,14 @@ class BoundaryConfig:
     p_yx: float = toml_key(NUMBER, 0.0, None, "shear stress P_yx of S4.5 (+e_y on the "
                                               "right buffer)")
     wave_amplitude: float = toml_key(NUMBER, 0.0, "nonnegative",
-                                     "dp of the left buffer's p_xx + dp sin(2 pi f t)")
+                                     "dp of the left buffer's p_xx + dp sin(2 pi f t "
+                                     "+ phi)")
     wave_frequency: float = toml_key(NUMBER, 0.0, "nonnegative", "f of that wave (1/tau)")
+    wave_phase: float = toml_key(NUMBER, 0.0, None,
+                                 "phase phi of dp sin(2 pi f t + phi), radians (pi/2: "
+                                 "the drive's impulse has no mean, so the open "
+                                 "region's fluid does not drift; 0 leaves it a mean "
+                                 "velocity ~ dp / (rho L 2 pi f))")
     buffer: float = toml_key(NUMBER, 7.5, "positive", "buffer length x_B (Table S2: 7.5)")
     alpha: float = toml_key(NUMBER, 0.6, "positive", "buffer mass control alpha_B "
                                                      "(Table S2: 0.6)")

@@ -35,7 +35,7 @@ One step (`step`), the modified velocity-Verlet S81-S84 around the boundary's wo
 4. the neighbor list is refreshed (an inserted bead has moved from its slot's reference
    position, which triggers the rebuild);
 5. S83 with the buffer loads added: on each buffer the total force
-   ``F_L = A (p_xx + dp sin(2 pi f t)) e_x - A P_yx e_y + P_L / dt`` and
+   ``F_L = A (p_xx + dp sin(2 pi f t + phi)) e_x - A P_yx e_y + P_L / dt`` and
    ``F_R = -A p_xx e_x + A P_yx e_y + P_R / dt`` (``P_L``, ``P_R`` the deleted momenta),
    spread over the buffer's beads as ``F m_i g_i / sum_j m_j g_j`` with
    ``g = sin^2(pi s / (2 g_f))`` rising from 0 at the buffer's inner face to 1 at
@@ -146,7 +146,8 @@ class BoundaryParams(Replace):
     Attributes:
       p_xx: ``[]`` normal pressure imposed on both buffers.
       p_yx: ``[]`` shear stress ``P_yx`` of S4.5 (``+e_y`` on the right buffer).
-      wave_amplitude, wave_frequency: ``[]`` the left buffer's ``dp sin(2 pi f t)``.
+      wave_amplitude, wave_frequency, wave_phase: ``[]`` the left buffer's
+        ``dp sin(2 pi f t + phi)``.
       alpha: ``[]`` buffer mass control parameter alpha_B (Table S2: 0.6).
       tau: ``[]`` buffer relaxation time tau_B (Table S2: 10 dt).
       n0: ``[]`` N_B^0, the bead count of a buffer at the bulk density.
@@ -158,6 +159,7 @@ class BoundaryParams(Replace):
     p_yx: jax.Array
     wave_amplitude: jax.Array
     wave_frequency: jax.Array
+    wave_phase: jax.Array
     alpha: jax.Array
     tau: jax.Array
     n0: jax.Array
@@ -225,7 +227,8 @@ def buffer_weights(boundary: OpenBoundary, positions: jax.Array) -> jax.Array:
 def buffer_totals(bp: BoundaryParams, momentum, area, time, dt):
     """``[2, 3]`` total loads of the left and right buffers (module docstring, 5)."""
     dtype = momentum.dtype
-    wave = bp.wave_amplitude * jnp.sin(2.0 * jnp.pi * bp.wave_frequency * time)
+    wave = bp.wave_amplitude * jnp.sin(2.0 * jnp.pi * bp.wave_frequency * time
+                                       + bp.wave_phase)
     zero = jnp.zeros((), dtype)
     normal = area * jnp.stack([jnp.stack([bp.p_xx + wave, -bp.p_yx, zero]),
                                jnp.stack([-bp.p_xx, bp.p_yx, zero])]).astype(dtype)

@@ -55,7 +55,7 @@ def boundary_params(config) -> BoundaryParams | None:
     ly, lz = (float(v) for v in config.system.box[1:])
     return BoundaryParams(
         p_xx=b.p_xx, p_yx=b.p_yx, wave_amplitude=b.wave_amplitude,
-        wave_frequency=b.wave_frequency, alpha=b.alpha,
+        wave_frequency=b.wave_frequency, wave_phase=b.wave_phase, alpha=b.alpha,
         tau=b.relaxation_steps * config.run.dt,
         n0=config.fluid.water_density * b.buffer * ly * lz,
         usher_energy=b.usher_energy, usher_step=b.usher_step)
