@@ -350,11 +350,18 @@ class Job:
                 "capacity": self.leak_capacity,
                 "leaked": np.flatnonzero(np.asarray(out["leaked"]))}
 
-    def _wall_pressures(self, wall: np.ndarray) -> dict:
+    def _wall_pressures(self, samples: dict) -> dict:
         """``pressure_outside`` (water on the shell) and ``pressure_inside`` (gas) of
-        the sampled ``wall_pressure [n, species]``."""
-        return {"pressure_outside": wall[:, self.water_id],
-                "pressure_inside": -wall[:, self.system.species_id("gas")]}
+        the sampled ``wall_pressure [n, species]``, and their ``*_conservative`` (the
+        conservative pair forces only: the same mean, without the random force's
+        noise), popped from ``samples``."""
+        gas = self.system.species_id("gas")
+        out = {}
+        for suffix in ("", "_conservative"):
+            wall = samples.pop("wall_pressure" + suffix)
+            out["pressure_outside" + suffix] = wall[:, self.water_id]
+            out["pressure_inside" + suffix] = -wall[:, gas]
+        return out
 
     def observables(self, samples: dict, step0: int, wall: float) -> dict:
         """Host time series from a chunk's raw samples (pressures, temperatures, ...);
@@ -368,7 +375,7 @@ class Job:
             if self.nv:                 # the shell's series (`sampling.shell_sample`)
                 shell = {k: np.asarray(v, float) for k, v in samples.items()
                          if k not in obmd.SAMPLE_KEYS}
-                out.update(self._wall_pressures(shell.pop("wall_pressure")), **shell)
+                out.update(self._wall_pressures(shell), **shell)
             return out
         s = {k: np.asarray(v, float) for k, v in samples.items()}
         n = len(s["max_step_displacement"])
@@ -389,7 +396,7 @@ class Job:
         out["pressure_water"] = total[:, 1] / (3.0 * (box_volume - volume))
         if self.nv:
             out["pressure_gas"] = total[:, 0] / (3.0 * volume)
-            out.update(self._wall_pressures(s.pop("wall_pressure")))
+            out.update(self._wall_pressures(s))
         else:
             out["pressure_outside"] = out["pressure_water"]
         w = self.system.params.index("water")

@@ -79,13 +79,17 @@ def coupled_sample(sim: Simulator, params: Params, state: State) -> dict[str, ja
 def shell_sample(sim: Simulator, params: Params, x: jax.Array, terms) -> dict[str, jax.Array]:
     """The shell's raw observables at positions ``x``: ``volume``, ``area``,
     ``wall_pressure [species]`` (`dpdjax.shell_observables.wall_pressures` of the pair
-    ``terms``), ``diameter_along``, ``diameter_across``, ``energy_elastic``,
+    ``terms``) and ``wall_pressure_conservative`` (of their conservative part only),
+    ``diameter_along``, ``diameter_across``, ``energy_elastic``,
     ``energy_bending`` and the loads' observables (a periodic or an open run)."""
     vertices = sim.shell_vertices(x)
     ref = params.reference
     out = {"volume": geometry.enclosed_volume(vertices, ref.triangles),
            "wall_pressure": so.wall_pressures(terms, sim.species, vertices, ref.triangles,
                                               sim.n_species),
+           "wall_pressure_conservative": so.wall_pressures(
+               terms, sim.species, vertices, ref.triangles, sim.n_species,
+               terms.conservative),
            "area": geometry.surface_area(vertices, ref.triangles)}
     if ref.axis_vertices is not None:
         bottom, top = ref.axis_vertices

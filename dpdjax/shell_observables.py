@@ -191,7 +191,8 @@ def region_virial(terms, positions, velocities, species, params, region,
             "dissipative_random": dr, "kinetic": kinetic}
 
 
-def wall_pressures(terms, species, vertices, triangles, n_species: int) -> jax.Array:
+def wall_pressures(terms, species, vertices, triangles, n_species: int,
+                   magnitude: jax.Array | None = None) -> jax.Array:
     """``[S]`` normal force per area that each species exerts on the shell, inward > 0.
 
     The shell vertices must be beads ``0 .. n-1`` (so that in each listed pair ``i < j``
@@ -199,11 +200,14 @@ def wall_pressures(terms, species, vertices, triangles, n_species: int) -> jax.A
     projected on the vertex's inward unit normal, summed over vertices and divided by
     the area: for water outside it is the pressure on the shell from outside, for gas
     inside minus the pressure from inside. Instantaneous; the dissipative and random
-    parts average out.
+    parts average out. ``magnitude`` (``[P]``): the pair force magnitudes to use instead
+    of the total, e.g. ``terms.conservative``: the same mean at rest, without the random
+    force's white noise (std 85 against 0.16 per sample for a 162-vertex shell at dt =
+    1e-4), the estimate of a slowly varying pressure such as a sound wave's.
     """
     n = vertices.shape[0]
     contact = terms.mask & (terms.i < n) & (terms.j >= n)
-    force = jnp.where(contact[:, None], terms.force_vectors(), 0.0)
+    force = jnp.where(contact[:, None], terms.force_vectors(magnitude), 0.0)
     sj = species.at[terms.j].get(mode="clip")
     on_vertex = jnp.zeros((n_species, n, 3), vertices.dtype).at[sj, terms.i].add(
         force, mode="drop")

@@ -1,35 +1,39 @@
 """An encapsulated microbubble in an ultrasound plane wave through an open box (issue 18).
 
-The left OBMD buffer pushes with A (p_xx + dp sin 2 pi f t), the right one holds A p_xx
-(`dpdjax.obmd`), as in ``experiments/obmd_ultrasound.py``, in the EMB unit set's water
-(a = 25, the viscosity-matched gamma_ww = 108, `dpdjax.viscosity`). In the middle of a
+The left OBMD buffer pushes with A (p_xx + dp sin(2 pi f t + pi/2)), the right one holds
+A p_xx (`dpdjax.obmd`; the phase pi/2 gives the drive no net impulse, so the open
+region's fluid does not drift past the bubble), in the EMB unit set's water (a = 25,
+the viscosity-matched gamma_ww = 108, `dpdjax.viscosity`). In the middle of a
 ``--length`` x 12 x 12 open region sits the Table S3 EMB (R_0 = 4, level 3) softened as
 ``configs/dynamic_emb_soft.toml`` (K_a and mu / 30, bending kept), gas inside, with
 multiple time stepping (dt = 2e-3, 4 substeps). For each frequency f, two runs of the
 same box, seed and drive:
 
-1. **the EMB run**: the shell's volume V(t) and the water's and gas's pressures on its
-   wall (`dpdjax.sampling.shell_sample`);
-2. **the water twin** (no shell): the complex density amplitude rho^(x) at f across the
-   region of interest, fitted by the two waves A e^{-kappa x} + B e^{kappa x}
-   (`obmd_ultrasound.fit_waves`), gives the incident pressure amplitude at the EMB's
-   centre, p^ = c^2 rho^(x_c), c = omega / k of the same fit.
+1. **the EMB run**: the shell's volume V(t) and the water's and the gas's pressures on
+   its wall (the conservative pair forces, `dpdjax.sampling.shell_sample`: the same mean
+   as the total, without the random force's noise);
+2. **the water twin** (no shell): the density amplitude rho^(x) at f across the region
+   of interest, fitted by the two waves A e^{-kappa x} + B e^{kappa x}
+   (`obmd_ultrasound.fit_waves`), gives the wave a bubble-free box carries at the
+   EMB's centre, p^ = c^2 rho^(x_c), c = omega / k of the fit.
 
-Measured: the volume response H = (V^ / V_0) / p^ (amplitude and phase). Expected
-(linear response, the quasi-static bubble): the volume follows the surface mean of the
-incident pressure, p^ j_0(kR) (the mean-value property of a Helmholtz field on a
-sphere: the wave is not long against the bubble, kR = 0.3-1.3), through the shell's
-S71 stiffness K_s = 4 K_a / (3 R) plus the gas's bulk modulus K_g = rho_g dp/drho_g
-(Groot-Warren, at the gas density), with the radial inertia M = rho_w R^2 / 3 and the
-viscous damping B = 4 eta / 3 of a Rayleigh-Plesset equation:
+The complex amplitudes at f (lock-in over whole periods) give:
 
-    H = -j_0(kR) / (K_s + K_g - M omega^2 + i omega B).
+* the shell's stiffness -(p^_out - p^_in) / x^ (x = dV / V_0) against S71's
+  K_s = 4 K_a / (3 R), R = 3 V_0 / A_0;
+* the gas's -p^_in / x^ against K_g = rho_g dp/drho_g of the measured equation of state;
+* the bubble's -p^_out / x^ against K_s + K_g, and the phase of each (the lag of the
+  compression behind the pressure; expected ~ omega 4 eta / (3 K) < 0.01 rad);
+* the response to the twin's wave, x^ / p^_inc, against the free-field linear response
+  of a Rayleigh-Plesset equation (the radial inertia as the monopole impedance, with
+  its radiation damping; the viscous normal stress; the twin's density and c; the
+  surface mean j_0(kR) of the incident wave over the sphere):
 
-For this shell (K_s ~ 4,900) the radial resonance is at omega_0 = (3 K / rho R^2)^{1/2}
-~ 18 / tau: at f <= 0.2 the inertia changes |H| by < 1 % and the damping delays the
-volume by < 0.01 rad, so the measured H tests S71 + K_g and the j_0 factor; the
-dynamics would show only for a shell ~100x softer, whose resonance a DPD gas (as
-compressible as the water) puts at kR ~ 1, where no Rayleigh-Plesset estimate holds.
+      H = -j_0(kR) / (K_s + K_g + i omega 4 eta / 3 + rho_w c (ikR / (1 + ikR)) i omega R / 3),
+
+  whose small-kR limit is -1 / (K_s + K_g - rho_w R^2 omega^2 / 3 + i omega 4 eta / 3).
+  For this shell the radial resonance is at omega_0 ~ 18 / tau, so at f <= 0.2 the
+  inertia changes |H| by < 1 %.
 
 Writes ``out/obmd_emb_wave/`` (HDF5 of each run, JSON, PNG). ``--quick``: one
 frequency, 1,000 steps (a smoke run of the pipeline; nothing converged).
@@ -91,12 +95,51 @@ def shell_frames(h5: pathlib.Path) -> dict:
 
 
 def gas_modulus(density: float) -> float:
-    """``rho dp/drho`` of the Groot-Warren equation of state at a = 25 (the gas's)."""
-    from dpdjax.protocols import eos_pressure
+    """``rho dp/drho`` of the gas (a = 25, k_BT = 1) at ``density``: p = rho + alpha a
+    rho^2 with dpdjax's measured alpha (`dpdjax.config.boundary.WATER_EOS_ALPHA`, the
+    equation of state that puts 23.62 at rho = 3)."""
+    from dpdjax.config.boundary import WATER_EOS_ALPHA
 
-    h = 1e-4
-    return float(density * (eos_pressure(25.0, density + h) - eos_pressure(25.0, density - h))
-                 / (2 * h))
+    return float(density + 2.0 * WATER_EOS_ALPHA * 25.0 * density ** 2)
+
+
+def lock_in(t, series, omega: float, periods: int) -> tuple[complex, float]:
+    """The complex amplitude at ``omega`` of ``series`` over a window of whole periods,
+    ``(2 / N) sum (s - mean) e^{-i omega t}``, and its standard error: the rms of the same
+    projection at the neighbouring frequencies that are orthogonal to ``omega`` over the
+    window (``omega (periods + j) / periods``, j = -3, -2, 2..5), per component."""
+    s = np.asarray(series, float) - np.mean(series)
+    amp = 2.0 / len(t) * np.exp(-1j * omega * t) @ s
+    off = [2.0 / len(t) * np.exp(-1j * omega * (periods + j) / periods * t) @ s
+           for j in (-3, -2, 2, 3, 4, 5) if periods + j > 0]
+    return complex(amp), float(np.sqrt(np.mean(np.abs(off) ** 2) / 2))
+
+
+def ratio(a: complex, a_err: float, b: complex, b_err: float) -> tuple[complex, float]:
+    """``a / b`` and its relative error (first order)."""
+    return a / b, float(np.hypot(a_err / abs(a), b_err / abs(b)))
+
+
+def incident_pressure(twin: dict, f: float, skip: float, x_c: float) -> dict:
+    """The water twin's wave at ``x_c``: the two-wave fit of its density amplitude
+    across the region of interest, p^ = c^2 rho^(x_c) with c = omega / k of the fit."""
+    omega = 2 * np.pi * f
+    obs = twin["obs"]
+    keep, _ = window(obs, f, skip)
+    x, roi = roi_bins(twin["config"])
+    rho_hat = amplitudes(obs, keep, omega, "density")[roi]
+    q, err, _, noise = fit_waves(x[roi], rho_hat, omega, 4.0)
+    kappa, s = q[4] + 1j * q[5], x_c - x[roi][0]
+    rho_c = (q[0] + 1j * q[1]) * np.exp(-kappa * s) + (q[2] + 1j * q[3]) * np.exp(kappa * s)
+    k = float(q[5])
+    c = omega / k
+    p_hat = c * c * rho_c
+    # the fit's residual per bin, over the ~ bins / 6 independent values it rests on
+    p_err = abs(p_hat) * float(np.hypot(noise / abs(rho_c) / np.sqrt(roi.sum() / 6),
+                                       2 * err[5] / k))
+    return {"p_hat": complex(p_hat), "p_err": p_err, "k": k, "c": float(c),
+            "density": float(obs["density_roi"][keep].mean()),
+            "fit_residual_over_signal": float(noise / np.abs(rho_hat).mean())}
 
 
 def analyse(emb: dict, twin: dict, frames: dict, f: float, skip: float, eta: float,
@@ -104,72 +147,65 @@ def analyse(emb: dict, twin: dict, frames: dict, f: float, skip: float, eta: flo
     omega = 2 * np.pi * f
     obs = emb["obs"]
     keep, periods = window(obs, f, skip)
-    volume = obs["volume"][keep]
-    v0, a0 = float(volume.mean()), float(obs["area"][keep].mean())
     t = obs["time"][keep]
-    phasor = np.exp(-1j * omega * t)
-    x_hat = 2.0 / len(t) * phasor @ (volume / v0 - 1.0)
-    # its error: the same projection at neighbouring frequencies orthogonal to the
-    # drive's over the window (whole periods: omega (periods + j) / periods, j != 0)
-    off = [2.0 / len(t) * np.exp(-1j * omega * (periods + j) / periods * t)
-           @ (volume / v0 - 1.0) for j in (-3, -2, 2, 3, 4, 5) if periods + j > 0]
-    x_err = float(np.sqrt(np.mean(np.abs(off) ** 2) / 2))
-    wall = {k: 2.0 / len(t) * phasor @ (obs[k][keep] - obs[k][keep].mean())
-            for k in ("pressure_outside", "pressure_inside")}
-    # the incident wave at the EMB's centre, from the twin
-    tobs = twin["obs"]
-    tkeep, _ = window(tobs, f, skip)
-    x, roi = roi_bins(twin["config"])
-    rho_hat = amplitudes(tobs, tkeep, omega, "density")[roi]
-    q, err, _, noise = fit_waves(x[roi], rho_hat, omega, 4.0)
-    kappa = q[4] + 1j * q[5]
-    xc = float(np.mean(frames["centre_x"]))
-    s = xc - x[roi][0]
-    rho_c = (q[0] + 1j * q[1]) * np.exp(-kappa * s) + (q[2] + 1j * q[3]) * np.exp(kappa * s)
-    k = float(q[5])
-    c = omega / k
-    p_hat = c * c * rho_c
-    # the linear-response estimate
+    v0, a0 = float(obs["volume"][keep].mean()), float(obs["area"][keep].mean())
+    x_hat, x_err = lock_in(t, obs["volume"][keep] / v0, omega, periods)
+    p_out, p_out_err = lock_in(t, obs["pressure_outside_conservative"][keep], omega, periods)
+    p_in, p_in_err = lock_in(t, obs["pressure_inside_conservative"][keep], omega, periods)
+    # 1. the bubble against the pressures on its wall: S71 for the shell, the EOS for
+    #    the gas (the conservative wall pressures: the viscous normal stress they leave
+    #    out is 4 eta omega |x| / 3 ~ 1e-3 of the load here)
     radius = 3.0 * v0 / a0
-    k_shell = 4.0 * AREA_MODULUS / (3.0 * radius)
+    k_s71 = 4.0 * AREA_MODULUS / (3.0 * radius)
     rho_gas = n_gas / v0
-    k_gas = gas_modulus(rho_gas)
-    kr = k * radius
+    k_eos = gas_modulus(rho_gas)
+    shell, shell_err = ratio(-(p_out - p_in), np.hypot(p_out_err, p_in_err), x_hat, x_err)
+    bubble, bubble_err = ratio(-p_out, p_out_err, x_hat, x_err)
+    gas, gas_err = ratio(-p_in, p_in_err, x_hat, x_err)
+    # 2. against the wave that a pure-water twin carries at the EMB's centre, with a
+    #    Rayleigh-Plesset estimate of the free-field response
+    x_c = float(np.mean(frames["centre_x"]))
+    inc = incident_pressure(twin, f, skip, x_c)
+    kr = inc["k"] * radius
     j0 = np.sin(kr) / kr
-    mass = 3.0 * radius ** 2 / 3.0
-    damping = 4.0 * eta / 3.0
-    stiffness = k_shell + k_gas
-    predicted = -j0 / (stiffness - mass * omega ** 2 + 1j * omega * damping)
-    measured = x_hat / p_hat
-    p_err = abs(p_hat) * float(np.hypot(noise / abs(rho_c) / np.sqrt(len(x[roi]) / 6),
-                                       2 * err[5] / k))
-    rel_err = float(np.hypot(x_err / abs(x_hat), p_err / abs(p_hat)))
+    rho_w, c = inc["density"], inc["c"]
+    # the pressure an outgoing monopole puts on the surface it moves at u_r = i omega R
+    # x / 3: rho c (ikR / (1 + ikR)) u_r (its small-kR limit is the radial inertia
+    # -rho R^2 omega^2 x / 3 of Rayleigh-Plesset, its real part the radiation damping)
+    radiation = rho_w * c * (1j * kr / (1 + 1j * kr)) * (1j * omega * radius / 3.0)
+    viscous = 1j * omega * 4.0 * eta / 3.0          # the normal viscous stress 4 eta R'/R
+    predicted = -j0 / (k_s71 + k_eos + viscous + radiation)
+    measured, measured_err = ratio(x_hat, x_err, inc["p_hat"], inc["p_err"])
+    wall_vs_incident, wall_vs_incident_err = ratio(p_out, p_out_err, j0 * inc["p_hat"],
+                                                   inc["p_err"])
+
+    def pair(z: complex) -> list:
+        return [float(abs(z)), float(np.angle(z))]
+
     return {
-        "f": f, "omega": omega, "periods": periods, "kR": kr, "j0_kR": float(j0),
-        "V0": v0, "R": radius, "K_shell": k_shell, "gas_density": rho_gas, "K_gas": k_gas,
-        "c_twin": float(c), "centre_x": xc,
-        "p_hat_centre": [float(p_hat.real), float(p_hat.imag)],
-        "p_amplitude_centre": float(abs(p_hat)), "p_amplitude_err": p_err,
-        "volume_amplitude": float(abs(x_hat)), "volume_amplitude_err": x_err,
-        "H_measured": [float(measured.real), float(measured.imag)],
-        "H_predicted": [float(predicted.real), float(predicted.imag)],
-        "gain_measured": float(abs(measured) * stiffness),
-        "gain_predicted": float(abs(predicted) * stiffness),
-        "gain_relative_err": rel_err,
-        "ratio_measured_over_predicted": float(abs(measured) / abs(predicted)),
-        "phase_measured": float(np.angle(-measured)),
-        "phase_predicted": float(np.angle(-predicted)),
-        "phase_err": float(rel_err),
-        "static_S71_only": float(j0 * k_shell / stiffness),
-        "wall_outside_amplitude": float(abs(wall["pressure_outside"])),
-        "wall_inside_amplitude": float(abs(wall["pressure_inside"])),
-        "wall_outside_over_incident": float(abs(wall["pressure_outside"]) / abs(p_hat)),
-        "twin_fit_residual_over_signal": float(noise / np.abs(rho_hat).mean()),
-        "density_roi_twin": float(tobs["density_roi"][tkeep].mean()),
-        "temperature_roi_emb": float(obs["temperature"][keep].mean()),
+        "f": f, "omega": omega, "periods": periods, "V0": v0, "R": radius,
+        "volume_amplitude": pair(x_hat), "volume_amplitude_err": x_err,
+        "p_outside_amplitude": pair(p_out), "p_outside_err": p_out_err,
+        "p_inside_amplitude": pair(p_in), "p_inside_err": p_in_err,
+        # stiffnesses -p^ / x^ (amplitude, phase: the lag of the compression behind the
+        # pressure) with their relative errors
+        "K_shell_measured": pair(shell), "K_shell_rel_err": shell_err, "K_shell_S71": k_s71,
+        "K_gas_measured": pair(gas), "K_gas_rel_err": gas_err, "K_gas_eos": k_eos,
+        "gas_density": rho_gas,
+        "K_bubble_measured": pair(bubble), "K_bubble_rel_err": bubble_err,
+        "K_bubble_predicted": k_s71 + k_eos,
+        "omega_0": float(np.sqrt(3 * (k_s71 + k_eos) / (rho_w * radius ** 2))),
+        "centre_x": x_c, "twin": {k: v for k, v in inc.items() if k != "p_hat"},
+        "p_incident_centre": pair(inc["p_hat"]), "kR": kr, "j0_kR": float(j0),
+        "H_incident_measured": pair(measured), "H_incident_rel_err": measured_err,
+        "H_incident_predicted": pair(predicted),
+        "wall_over_incident": pair(wall_vs_incident),
+        "wall_over_incident_rel_err": wall_vs_incident_err,
+        "temperature_roi": float(obs["temperature"][keep].mean()),
         "drift": frames["drift"], "leaks": frames["leaks"],
-        "_series": {"t": t[:: max(1, len(t) // 2000)].tolist(),
-                    "x": (volume / v0 - 1.0)[:: max(1, len(t) // 2000)].tolist()},
+        "_series": {"t": t.tolist(), "x": (obs["volume"][keep] / v0 - 1.0).tolist(),
+                    "p_out": obs["pressure_outside_conservative"][keep].tolist(),
+                    "p_in": obs["pressure_inside_conservative"][keep].tolist()},
     }
 
 
@@ -179,41 +215,47 @@ def plot(results: list, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
-    for i, r in enumerate(results):
-        s = r["_series"]
-        t = np.asarray(s["t"])
-        p = r["p_hat_centre"][0] + 1j * r["p_hat_centre"][1]
-        h = r["H_predicted"][0] + 1j * r["H_predicted"][1]
-        axes[0].plot(t, np.asarray(s["x"]) * 1e3, lw=0.5, color=f"C{i}", alpha=0.6,
-                     label=f"f = {r['f']:g}")
-        axes[0].plot(t, 1e3 * (h * p * np.exp(1j * r["omega"] * t)).real, "k-", lw=0.8)
-    axes[0].set_xlabel(r"time ($\tau$)")
-    axes[0].set_ylabel(r"$\delta V / V_0$ ($10^{-3}$): run, and prediction (black)")
-    axes[0].legend(fontsize=7)
-    f = np.array([r["f"] for r in results])
-    gain = np.array([r["gain_measured"] for r in results])
-    gerr = gain * np.array([r["gain_relative_err"] for r in results])
-    axes[1].errorbar(f, gain, gerr, fmt="o", label=r"measured $|H| (K_s + K_g)$")
-    ff = np.linspace(0.01, f.max() * 1.1, 100)
-    for r in results[:1]:
-        radius = r["R"]
-        kk = 2 * np.pi * ff / r["c_twin"] * radius
-        axes[1].plot(ff, np.sin(kk) / kk, "k--", lw=0.8,
-                     label=r"$j_0(kR)$ (S71 + gas, quasi-static)")
-        axes[1].axhline(r["K_shell"] / (r["K_shell"] + r["K_gas"]), color="0.6", lw=0.8,
-                        ls=":", label=r"$K_s/(K_s+K_g)$: a shell of S71 alone")
-    axes[1].set_xlabel(r"$f$ ($\tau^{-1}$)")
-    axes[1].set_ylabel("volume response relative to the static shell + gas")
-    axes[1].legend(fontsize=7)
-    axes[2].errorbar(f, [r["phase_measured"] for r in results],
-                     [r["phase_err"] for r in results], fmt="o", label="measured")
-    axes[2].plot(f, [r["phase_predicted"] for r in results], "k_", ms=12,
-                 label="Rayleigh-Plesset estimate")
-    axes[2].axhline(0.0, color="0.6", lw=0.8)
-    axes[2].set_xlabel(r"$f$ ($\tau^{-1}$)")
-    axes[2].set_ylabel(r"lag of $-\delta V$ behind $\hat p$ (rad)")
-    axes[2].legend(fontsize=7)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    r = results[0]
+    s = {k: np.asarray(v) for k, v in r["_series"].items()}
+    ax = axes[0]
+    ax.plot(s["t"], 1e3 * s["x"], lw=0.4, color="C0", alpha=0.5, label=r"$\delta V/V_0$")
+    w = r["omega"]
+    amp, phase = r["p_outside_amplitude"]
+    ax.plot(s["t"], -1e3 * amp * np.cos(w * s["t"] + phase) / r["K_bubble_predicted"],
+            color="C3", lw=1.0, label=r"$-\hat p_{out}(t)/(K_s + K_g)$ (prediction)")
+    x_amp, x_phase = r["volume_amplitude"]
+    ax.plot(s["t"], 1e3 * x_amp * np.cos(w * s["t"] + x_phase), "k-", lw=0.8,
+            label=r"the $\delta V/V_0$ at $f$")
+    ax.set_xlabel(r"time ($\tau$)")
+    ax.set_ylabel(r"$10^{-3}$")
+    ax.set_title(f"f = {r['f']:g}: volume and wall pressures (lock-in)", fontsize=9)
+    ax.legend(fontsize=6, loc="upper right")
+    f = np.array([q["f"] for q in results])
+    ax = axes[1]
+    for key, ref, label, colour in (
+            ("K_bubble", "K_bubble_predicted", r"$-\hat p_{out}/\hat x$ vs $K_s + K_g$", "C3"),
+            ("K_shell", "K_shell_S71", r"$-(\hat p_{out}-\hat p_{in})/\hat x$ vs S71 $K_s$",
+             "C0")):
+        value = np.array([q[key + "_measured"][0] / q[ref] for q in results])
+        err = value * np.array([q[key + "_rel_err"] for q in results])
+        ax.errorbar(f, value, err, fmt="o", color=colour, label=label, capsize=3)
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.set_xlabel(r"$f$ ($\tau^{-1}$)")
+    ax.set_ylabel("measured stiffness / predicted")
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    for key, label, colour in (("K_bubble", "bubble", "C3"), ("K_shell", "shell", "C0")):
+        ax.errorbar(f, [q[key + "_measured"][1] for q in results],
+                    [q[key + "_rel_err"] for q in results], fmt="o", color=colour,
+                    label=f"lag, {label}", capsize=3)
+    ax.errorbar(f, [q["H_incident_measured"][1] - np.pi for q in results],
+                [q["H_incident_rel_err"] for q in results], fmt="s", color="0.4",
+                label="lag behind the twin's incident wave", capsize=3)
+    ax.axhline(0.0, color="k", lw=0.8, ls="--")
+    ax.set_xlabel(r"$f$ ($\tau^{-1}$)")
+    ax.set_ylabel("phase (rad)")
+    ax.legend(fontsize=7)
     save_figure(fig, path, dpi=110)
 
 
@@ -256,7 +298,8 @@ def main(argv=None):
                     args.skip, eta, n_gas)
         r["dp"] = dp
         results.append(r)
-        print(json.dumps({k: v for k, v in r.items() if k != "_series"}), flush=True)
+        print(json.dumps({k: v for k, v in r.items() if k not in ("_series", "leaks")}),
+              flush=True)
     result = {"settings": vars(args), "gamma_ww": gamma, "eta_water": eta,
               "waves": results}
     (OUT / "obmd_emb_wave.json").write_text(json.dumps(result, indent=1))

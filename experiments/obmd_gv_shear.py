@@ -20,7 +20,9 @@ its deformation (length along the axis and the two cross-section widths, relativ
 the start); the leak counts.
 
 The Table S2 box (50 x 25 x 25) at the GV's dt (a 100 tau run is 1e5 outer steps of
-~1e5 beads) is far beyond a 2-core CPU; the default here is a 30 x 12 x 18 box and
+~1e5 beads) is far beyond a 2-core CPU; the default here is a 30 x 12 x 18 box, 120 tau
+(1.2e5 steps: ~15 min for the water, ~1 h for the GV on 2 cores; momentum crosses the
+open region in (L / pi)^2 / nu = 25 tau) with v_y(x) averaged after 60 tau, and
 ``--quick`` a smoke run of the pipeline (quick GV mesh, 20 x 7 x 17, 1,000 steps: the
 flow has not developed and nothing is converged). Writes ``out/obmd_gv_shear/``
 (HDF5 of each run, JSON, PNG).
@@ -155,12 +157,12 @@ def main(argv=None):
     p.add_argument("--buffer", type=float, default=7.5)
     p.add_argument("--edge", type=float, default=0.4, help="GV mesh edge length (r_c)")
     p.add_argument("--shear-rate", type=float, default=0.035)
-    p.add_argument("--steps", type=int, default=200000)
+    p.add_argument("--steps", type=int, default=120000)
     p.add_argument("--dt", type=float, default=1e-3)
     p.add_argument("--substeps", type=int, default=10)
     p.add_argument("--sample-every", type=int, default=100)
-    p.add_argument("--frame-every", type=int, default=5000)
-    p.add_argument("--skip", type=float, default=100.0, help="tau left out of v_y(x)")
+    p.add_argument("--frame-every", type=int, default=2000)
+    p.add_argument("--skip", type=float, default=60.0, help="tau left out of v_y(x)")
     p.add_argument("--seed", type=int, default=3)
     args = p.parse_args(argv)
     if args.quick:

@@ -430,10 +430,10 @@ def test_open_run_with_a_shell_samples_its_volume_and_wall_pressures(open_shell)
     (`sampling.shell_sample`): `obmd.sample` gives the enclosed volume and area of the
     shell's vertices (to round-off) and the wall pressures per species, and
     `Job.observables` turns them into ``volume`` and ``pressure_outside`` (water's) /
-    ``pressure_inside`` (minus gas's), keeping none of the raw keys. (One instant's wall
-    pressure is dominated by the pairs' random forces, which only a time average
-    removes: this shell read -27 and +61 at the starts of two runs, so its value is not
-    checked here; `experiments/obmd_emb_wave.py` averages it.)"""
+    ``pressure_inside`` (minus gas's), and the same of the conservative pair forces
+    alone, keeping none of the raw keys. (One instant's total wall pressure is dominated
+    by the pairs' random forces, which only a time average removes: this shell read -27
+    and +61 at the starts of two runs, so its value is not checked here.)"""
     from dpdjax import geometry
     from dpdjax.driver import Driver
     from dpdjax.runner import Job
@@ -449,7 +449,14 @@ def test_open_run_with_a_shell_samples_its_volume_and_wall_pressures(open_shell)
     samples = jax.tree.map(lambda a: np.asarray(a)[None], raw)
     out = Job(system).observables(samples, 0, 0.0)
     assert out["volume"].shape == (1,) and out["volume"][0] == float(raw["volume"])
-    wall = np.asarray(raw["wall_pressure"])
-    assert out["pressure_outside"][0] == wall[system.species_id("water")]
-    assert out["pressure_inside"][0] == -wall[system.species_id("gas")]
-    assert "wall_pressure" not in out and "bin_count" not in out
+    water, gas = system.species_id("water"), system.species_id("gas")
+    for suffix in ("", "_conservative"):
+        wall = np.asarray(raw["wall_pressure" + suffix])
+        assert out["pressure_outside" + suffix][0] == wall[water]
+        assert out["pressure_inside" + suffix][0] == -wall[gas]
+        assert "wall_pressure" + suffix not in out
+    # the conservative pairs only repel: both fluids push on the shell (> 0), each
+    # below the bulk water's whole pressure scale (23.6 at rho = 3)
+    for key in ("pressure_outside_conservative", "pressure_inside_conservative"):
+        assert 0.0 < out[key][0] < 60.0, (key, out[key])
+    assert "bin_count" not in out
