@@ -142,3 +142,10 @@ def test_wall_pressures_of_constructed_pairs(sphere):
     total = norm.sum()
     np.testing.assert_allclose(p, [2.0 * n / total, -3.0 * n / total, 0.0], rtol=1e-12,
                                atol=1e-12)
+    # with a random force on every pair, the total wall pressure changes and the
+    # conservative part alone (``magnitude``) is the same as before, to round-off
+    noisy = terms._replace(random=jnp.asarray(np.full_like(zeros, 0.75) * mask))
+    wall = lambda magnitude=None: np.asarray(so.wall_pressures(
+        noisy, jnp.asarray(species), vertices, triangles, 3, magnitude))
+    assert not np.allclose(wall(), p)
+    np.testing.assert_allclose(wall(noisy.conservative), p, rtol=1e-12, atol=1e-12)
