@@ -249,9 +249,12 @@ def plot(results: list, path):
         ax.errorbar(f, [q[key + "_measured"][1] for q in results],
                     [q[key + "_rel_err"] for q in results], fmt="o", color=colour,
                     label=f"lag, {label}", capsize=3)
-    ax.errorbar(f, [q["H_incident_measured"][1] - np.pi for q in results],
+    ax.errorbar(f, [-np.angle(-np.exp(1j * q["H_incident_measured"][1])) for q in results],
                 [q["H_incident_rel_err"] for q in results], fmt="s", color="0.4",
-                label="lag behind the twin's incident wave", capsize=3)
+                label="lag behind the twin's wave at the centre", capsize=3)
+    gains = ", ".join(f"{q['H_incident_measured'][0] / q['H_incident_predicted'][0]:.2f}"
+                      for q in results)
+    ax.set_title(f"|H| against the twin's wave / Rayleigh-Plesset: {gains}", fontsize=9)
     ax.axhline(0.0, color="k", lw=0.8, ls="--")
     ax.set_xlabel(r"$f$ ($\tau^{-1}$)")
     ax.set_ylabel("phase (rad)")
@@ -262,11 +265,11 @@ def plot(results: list, path):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--frequencies", type=float, nargs="+", default=[0.05, 0.1, 0.2])
+    p.add_argument("--frequencies", type=float, nargs="+", default=[0.1, 0.2])
     p.add_argument("--dp", type=float, default=5.0, help="wave amplitude dp at f <= 0.1")
     p.add_argument("--length", type=float, default=32.0, help="open region L")
     p.add_argument("--buffer", type=float, default=7.5)
-    p.add_argument("--steps", type=int, default=25000)
+    p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--dt", type=float, default=2e-3)
     p.add_argument("--substeps", type=int, default=4)
     p.add_argument("--sample-every", type=int, default=20)
