@@ -353,8 +353,9 @@ class Job:
     def _wall_pressures(self, samples: dict) -> dict:
         """``pressure_outside`` (water on the shell) and ``pressure_inside`` (gas) of
         the sampled ``wall_pressure [n, species]``, and their ``*_conservative`` (the
-        conservative pair forces only: the same mean, without the random force's
-        noise), popped from ``samples``."""
+        conservative pair forces only: without the random force's noise, and without
+        the friction's normal force, `shell_observables.wall_pressures`), popped from
+        ``samples``."""
         gas = self.system.species_id("gas")
         out = {}
         for suffix in ("", "_conservative"):

@@ -201,9 +201,13 @@ def wall_pressures(terms, species, vertices, triangles, n_species: int,
     the area: for water outside it is the pressure on the shell from outside, for gas
     inside minus the pressure from inside. Instantaneous; the dissipative and random
     parts average out. ``magnitude`` (``[P]``): the pair force magnitudes to use instead
-    of the total, e.g. ``terms.conservative``: the same mean at rest, without the random
+    of the total, e.g. ``terms.conservative``: the contact pressure without the random
     force's white noise (std 85 against 0.16 per sample for a 162-vertex shell at dt =
-    1e-4), the estimate of a slowly varying pressure such as a sound wave's.
+    1e-4). It leaves out the mean normal friction (dissipative + random: 1.4 of 30.2 in
+    the EMB wave run of docs/obmd.md) and, in a flow, the dissipative normal stress,
+    which shifts the phase of a sound wave's pressure on the wall (0.3 rad at f = 0.2
+    there). The dissipative and random parts are not separately unbiased: sampled at
+    the step that drew them, the random force is correlated with the velocities.
     """
     n = vertices.shape[0]
     contact = terms.mask & (terms.i < n) & (terms.j >= n)

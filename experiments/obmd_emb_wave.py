@@ -10,8 +10,9 @@ multiple time stepping (dt = 2e-3, 4 substeps). For each frequency f, two runs o
 same box, seed and drive:
 
 1. **the EMB run**: the shell's volume V(t) and the water's and the gas's pressures on
-   its wall (the conservative pair forces, `dpdjax.sampling.shell_sample`: the same mean
-   as the total, without the random force's noise);
+   its wall (the conservative pair forces, `dpdjax.sampling.shell_sample`: without the
+   random force's noise, and without the friction's normal stress, which docs/obmd.md
+   finds shifts the phase at f = 0.2);
 2. **the water twin** (no shell): the density amplitude rho^(x) at f across the region
    of interest, fitted by the two waves A e^{-kappa x} + B e^{kappa x}
    (`obmd_ultrasound.fit_waves`), gives the wave a bubble-free box carries at the
