@@ -42,6 +42,7 @@ SAMPLE_KEYS = ("bin_count", "bin_mass", "bin_momentum", "bin_kinetic", "bin_tran
                "bin_transport_momentum", "bin_virial", "region_count", "buffer_load",
                "inserted", "deleted", "failed", "clipped")
 
+
 def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]:
     """The open run's raw observables: per-x-bin sums over the active beads of the
     inserted species (water; pairs of two such beads in the virial), the region counts
