@@ -374,8 +374,7 @@ class Job:
             out.update(obmd.observables(self.sim.boundary, samples,
                                         area=float(self.box[1] * self.box[2])))
             if self.nv:                 # the shell's series (`sampling.shell_sample`)
-                shell = {k: np.asarray(v, float) for k, v in samples.items()
-                         if k not in obmd.SAMPLE_KEYS}
+                shell = {k: np.asarray(v, float) for k, v in samples["shell"].items()}
                 out.update(self._wall_pressures(shell), **shell)
             return out
         s = {k: np.asarray(v, float) for k, v in samples.items()}

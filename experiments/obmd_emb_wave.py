@@ -50,7 +50,8 @@ import h5py
 import numpy as np
 
 from dpdjax.plotting import save_figure
-from obmd_ultrasound import amplitudes, fit_waves
+from obmd_gv_shear import shape_series
+from obmd_ultrasound import amplitudes, fit_waves, window
 from obmd_water import ROOT, read, roi_bins, run_text
 
 OUT = ROOT / "out" / "obmd_emb_wave"
@@ -77,22 +78,6 @@ def config(h5: pathlib.Path, args, f: float, dp: float, with_emb: bool,
                  f"wave_phase = {args.phase}\n")
     lines.append(f'[output]\npath = "{h5}"\nplot = false\n')
     return "\n".join(lines)
-
-
-def window(obs, f: float, skip: float):
-    """Whole periods of the drive after ``skip`` tau (the samples' mask)."""
-    t = obs["time"]
-    periods = int((t[-1] - skip) / (1.0 / f))
-    return t > t[-1] - periods / f + 1e-9, periods
-
-
-def shell_frames(h5: pathlib.Path) -> dict:
-    with h5py.File(h5, "r") as f:
-        shell = f["frames/shell_positions"][()].astype(float)
-        leaks = {k: f["leaks"][k][()].tolist() for k in f["leaks"]} if "leaks" in f else {}
-    centre = shell.mean(1)
-    return {"centre_x": centre[:, 0].tolist(), "drift": (centre[-1] - centre[0]).tolist(),
-            "leaks": leaks}
 
 
 def gas_modulus(density: float) -> float:
@@ -165,7 +150,7 @@ def analyse(emb: dict, twin: dict, frames: dict, f: float, skip: float, eta: flo
     gas, gas_err = ratio(-p_in, p_in_err, x_hat, x_err)
     # 2. against the wave that a pure-water twin carries at the EMB's centre, with a
     #    Rayleigh-Plesset estimate of the free-field response
-    x_c = float(np.mean(frames["centre_x"]))
+    x_c = float(np.mean(np.asarray(frames["centre"])[:, 0]))
     inc = incident_pressure(twin, f, skip, x_c)
     kr = inc["k"] * radius
     j0 = np.sin(kr) / kr
@@ -203,7 +188,7 @@ def analyse(emb: dict, twin: dict, frames: dict, f: float, skip: float, eta: flo
         "wall_over_incident": pair(wall_vs_incident),
         "wall_over_incident_rel_err": wall_vs_incident_err,
         "temperature_roi": float(obs["temperature"][keep].mean()),
-        "drift": frames["drift"], "leaks": frames["leaks"],
+        "drift": frames["centre_drift"], "leaks": frames["leaks"],
         "_series": {"t": t.tolist(), "x": (obs["volume"][keep] / v0 - 1.0).tolist(),
                     "p_out": obs["pressure_outside_conservative"][keep].tolist(),
                     "p_in": obs["pressure_inside_conservative"][keep].tolist()},
@@ -298,7 +283,7 @@ def main(argv=None):
         with h5py.File(runs["emb"], "r") as fh:
             names = [s.decode() for s in fh.attrs["species_names"]]
             n_gas = int(np.sum(fh["particles/species"][()] == names.index("gas")))
-        r = analyse(read(runs["emb"]), read(runs["twin"]), shell_frames(runs["emb"]), f,
+        r = analyse(read(runs["emb"]), read(runs["twin"]), shape_series(runs["emb"]), f,
                     args.skip, eta, n_gas)
         r["dp"] = dp
         results.append(r)

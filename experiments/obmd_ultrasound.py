@@ -78,6 +78,14 @@ def isothermal_speed(steps: int, drho: float, skip: float) -> dict:
             "c_T": [c, float(0.5 * c * slope_err / slope)]}
 
 
+def window(obs, f: float, skip: float):
+    """``(mask, periods)``: the samples of the last whole periods of the drive after
+    ``skip`` tau."""
+    t, period = obs["time"], 1.0 / f
+    periods = int((t[-1] - skip) / period)
+    return t > t[-1] - periods * period + 1e-9, periods
+
+
 def amplitudes(obs, keep, omega, key):
     """``[bins]`` complex amplitude at ``omega`` of ``profile_key`` over ``keep``."""
     t = obs["time"][keep]
@@ -116,10 +124,8 @@ def analyse_wave(data: dict, skip: float, eta: list, c_T: float) -> dict:
     b = config["boundary"]
     f = b["wave_frequency"]
     omega = 2 * np.pi * f
-    period = 1.0 / f
     t = obs["time"]
-    periods = int((t[-1] - skip) / period)
-    keep = (t > t[-1] - periods * period + 1e-9)
+    keep, periods = window(obs, f, skip)
     x, roi = roi_bins(config)
     rho_hat = amplitudes(obs, keep, omega, "density")[roi]
     p_hat = amplitudes(obs, keep, omega, "pressure_xx")[roi]

@@ -440,13 +440,14 @@ def test_open_run_with_a_shell_samples_its_volume_and_wall_pressures(open_shell)
 
     system, base, params, x, v = open_shell
     state = Driver(base, 10).init(params, x, v, seed=1)
-    raw = jax.jit(lambda s: base.sample_fn(params, s))(state)
+    full = jax.jit(lambda s: base.sample_fn(params, s))(state)
+    raw = full["shell"]
     vertices = base.shell_vertices(state.md.positions)
     np.testing.assert_allclose(float(raw["volume"]), float(geometry.enclosed_volume(
         vertices, params.reference.triangles)), rtol=1e-12)
     np.testing.assert_allclose(float(raw["area"]), float(geometry.surface_area(
         vertices, params.reference.triangles)), rtol=1e-12)
-    samples = jax.tree.map(lambda a: np.asarray(a)[None], raw)
+    samples = jax.tree.map(lambda a: np.asarray(a)[None], full)
     out = Job(system).observables(samples, 0, 0.0)
     assert out["volume"].shape == (1,) and out["volume"][0] == float(raw["volume"])
     water, gas = system.species_id("water"), system.species_id("gas")

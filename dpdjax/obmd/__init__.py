@@ -5,6 +5,6 @@ host observables."""
 
 from .core import *  # noqa: F401,F403
 from .core import __all__ as _core_all
-from .sampling import SAMPLE_KEYS, observables, sample
+from .sampling import observables, sample
 
-__all__ = list(_core_all) + ["sample", "observables", "SAMPLE_KEYS"]
+__all__ = list(_core_all) + ["sample", "observables"]

@@ -35,12 +35,7 @@ from .core import active, buffer_totals, open_slots
 if TYPE_CHECKING:
     from dpdjax.simulate import Params, Simulator, State
 
-__all__ = ["sample", "observables", "SAMPLE_KEYS"]
-
-# what `sample` records of the open boundary itself (a shell's keys come on top)
-SAMPLE_KEYS = ("bin_count", "bin_mass", "bin_momentum", "bin_kinetic", "bin_transport",
-               "bin_transport_momentum", "bin_virial", "region_count", "buffer_load",
-               "inserted", "deleted", "failed", "clipped")
+__all__ = ["sample", "observables"]
 
 
 def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]:
@@ -56,8 +51,8 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
       r_a F_b`` of the pairs at ``v~``, half to each bead's bin), ``region_count [3]`` (left buffer, region of interest, right buffer,
       beads of the inserted species), ``buffer_load [2, 3]`` (the total loads of the
       step), ``inserted``, ``deleted``, ``failed``, ``clipped`` (``[2]`` cumulative);
-      with a shell also `dpdjax.sampling.shell_sample`'s (volume, area, wall pressures:
-      the pair terms at ``v~``, as the virial's).
+      with a shell also ``shell``: the dict of `dpdjax.sampling.shell_sample` (volume,
+      area, wall pressures: the pair terms at ``v~``, as the virial's).
     """
     boundary = sim.boundary
     md = state.md
@@ -115,7 +110,7 @@ def sample(sim: Simulator, params: Params, state: State) -> dict[str, jax.Array]
         "clipped": ostate.clipped,
     }
     if sim.shell is not None:                 # volume, area, wall pressures, ...
-        out.update(_sampling.shell_sample(sim, params, x, terms))
+        out["shell"] = _sampling.shell_sample(sim, params, x, terms)
     return out
 
 
@@ -124,7 +119,8 @@ def observables(boundary, samples: dict, kT_dof: float = 3.0, area: float = 1.0)
 
     Args:
       boundary: the `OpenBoundary`.
-      samples: numpy ``{key: [n, ...]}`` stacked samples.
+      samples: numpy ``{key: [n, ...]}`` stacked samples (a ``shell`` dict is left to
+        the caller, `dpdjax.runner.Job.observables`).
       kT_dof: degrees of freedom per bead of the temperature (3).
       area: the cross-section ``A = L_y L_z``.
 
@@ -138,7 +134,7 @@ def observables(boundary, samples: dict, kT_dof: float = 3.0, area: float = 1.0)
       ``load_{left,right}_{x,y}``; and ``profile_*`` ``[n, bins]``: ``density``,
       ``velocity_x``, ``velocity_y``, ``temperature``, ``pressure_xx``, ``stress_xy``.
     """
-    s = {k: np.asarray(v, float) for k, v in samples.items()}
+    s = {k: np.asarray(v, float) for k, v in samples.items() if k != "shell"}
     bins = boundary.bins
     width = boundary.length / bins
     volume = width * area
